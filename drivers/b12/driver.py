@@ -84,6 +84,9 @@ class B12Settings:
     status_period: float = 0.125  # [s] -> SP (0x20)
     watchdog: float = 0.75  # [s] -> WD (0xC0); motors limp when not refreshed in time
     battery_period: float = 5.0  # [s] between BV queries
+    # [s] Departure from spec §9 step 3 ("resend only what changed"): the whole set-point is also
+    # re-sent this often, so one command lost to line noise cannot leave the base parked or moving.
+    resend_period: float = 1.0
     reconnect_initial: float = 0.5  # [s] first reconnect delay, doubled per failure ...
     reconnect_max: float = 8.0  # [s] ... up to this
 
@@ -95,7 +98,7 @@ class B12Settings:
             raise ValueError("status_period must be <= 0.25 s and <= watchdog / 3")
         if not 1 <= ticks(self.watchdog) <= 0xFFFF:
             raise ValueError(f"watchdog: {self.watchdog} s is not 1..65535 ticks of 1/256 s")
-        for name in ("trans_accel", "rot_accel", "max_v", "max_omega", "battery_period"):
+        for name in ("trans_accel", "rot_accel", "max_v", "max_omega", "battery_period", "resend_period"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0")
         if not 0 < self.reconnect_initial <= self.reconnect_max:
@@ -203,6 +206,7 @@ class B12Driver(BaseDriver):
         self._battery_v = 0.0
         self._enabled = True  # the MCP powers up with both axes powered
         self._sent = _Sent()
+        self._sent_t = -math.inf  # when the whole set-point last went out [clock s]
         self._um_seq = 0
         self._um_waiters: dict[int, asyncio.Future[None]] = {}
         self._ever_ready = False
@@ -383,7 +387,12 @@ class B12Driver(BaseDriver):
         """v [m/s] forward, omega [rad/s] counter-clockwise; resends only what changed."""
         if not self._enabled or self.link_state is not LinkState.READY:
             return
-        s, u, sent = self.settings, self.units, self._sent
+        s, u = self.settings, self.units
+        now = self._clock.now()
+        if now - self._sent_t >= s.resend_period:
+            self._sent = _Sent()  # forget what was sent: everything goes out again
+            self._sent_t = now
+        sent = self._sent
         v = _clamp(v, s.max_v)
         omega = _clamp(omega, s.max_omega)
         tv = _clamp16(abs(u.trans_counts(v)))

@@ -152,8 +152,9 @@ async def test_drive_forward_odometry_in_si(rigs: Callable[..., Any]) -> None:
     assert ex > 0.4
     assert s.x == pytest.approx(ex, abs=0.03) and abs(s.y) < 0.02 and abs(s.heading) < 0.01
     assert abs(ey) < 1e-9 and abs(eth) < 1e-9
-    # Sent once each: drive() is called every cycle but resends only what changed.
-    assert r.count(Cmd.TV, 2800) == 1 and r.count(Cmd.T_FWD) == 1 and r.count(Cmd.TH) == 2
+    # drive() is called every cycle (8 Hz) but resends only what changed, plus the whole set-point
+    # once per resend_period (1 s): about 3 s of driving is 3-4 sends, not 24.
+    assert 1 <= r.count(Cmd.TV, 2800) <= 5 and 1 <= r.count(Cmd.T_FWD) <= 5 and r.count(Cmd.TH) >= 2
 
 
 @pytest.mark.parametrize("sign", [1, -1])
@@ -170,7 +171,8 @@ async def test_positive_omega_turns_counter_clockwise(rigs: Callable[..., Any], 
     assert eth > 0.7  # the body really turned counter-clockwise in the world
     assert r.states[-1].heading == pytest.approx(eth, abs=0.02)
     # R+ is clockwise on a normal base; a base that turns backwards needs R+ for +omega.
-    assert r.count(Cmd.R_NEG if sign == 1 else Cmd.R_POS) == 1
+    assert 1 <= r.count(Cmd.R_NEG if sign == 1 else Cmd.R_POS) <= 4  # refreshed once per second
+    assert r.count(Cmd.R_POS if sign == 1 else Cmd.R_NEG) == 0
 
 
 async def test_mismatched_rotate_sign_reads_backwards(rigs: Callable[..., Any]) -> None:
@@ -305,7 +307,8 @@ async def test_stop_halts_and_stall_is_reported(rigs: Callable[..., Any]) -> Non
     r.cmd = (0.0, 0.0)
     r.driver.stop()
     await until(lambda: not r.states[-1].stalled and r.states[-1].v == 0.0)
-    assert r.sim.trans.mode is AxisMode.IDLE
+    # halted (a refreshed TH may have just re-entered HALT at zero speed) and not driving
+    assert r.sim.trans.mode in (AxisMode.IDLE, AxisMode.HALT) and r.sim.trans.vel == 0.0
 
 
 async def test_clean_close(rigs: Callable[..., Any]) -> None:

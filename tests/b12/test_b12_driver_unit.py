@@ -77,6 +77,24 @@ def test_drive_sends_only_what_changed() -> None:
     assert link.take() == ["TH"]
 
 
+async def test_drive_resends_the_whole_set_point_every_resend_period() -> None:
+    # A command lost on the wire must not park (or keep moving) the base until the next change.
+    d, link, _ = make(max_v=0.5, max_omega=1.0, resend_period=1.0)
+    clock = d._clock
+    assert isinstance(clock, FakeClock)
+    d.drive(0.2, 0.0)
+    link.take()
+    await clock.advance(0.9)
+    d.drive(0.2, 0.0)
+    assert link.take() == []
+    await clock.advance(0.2)
+    d.drive(0.2, 0.0)
+    assert link.take() == ["TV AF0", "T+", "RH"]
+    await clock.advance(1.0)
+    d.drive(0.0, 0.0)
+    assert link.take() == ["TH", "RH"]  # a halt is refreshed too
+
+
 def test_rotate_sign_flips_rotation_commands() -> None:
     d, link, _ = make(rotate_sign=-1)
     d.drive(0.0, 0.5)
