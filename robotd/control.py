@@ -24,6 +24,9 @@ CORRIDOR_MARGIN = 0.05  # [m] beyond the robot's radius on each side of the swep
 # [s] a range is up to this old when the command it limits takes effect: a disc is read every
 # other SIP (8 of 16 per 100 ms) and the command goes out with the next one.
 SONAR_LATENCY = 0.3
+# [s] an autonomous move the sonar holds at a standstill this long is over ("blocked"): the next
+# cycle looks again (with the echo as an obstacle point) instead of waiting for the move to go stale.
+BLOCKED_AFTER = 1.0
 
 
 @dataclass
@@ -34,6 +37,8 @@ class ControlState:
     move: Move | None = None
     move_done: bool = False
     veto: str = ""  # why the last command was reduced, "" if not
+    blocked_since: float = math.inf  # when the sonar began holding the current move still [s]
+    move_blocked: bool = False  # the last move ended because the sonar held it still
     motors_wanted: bool = False
     cycles: int = 0
     last_tick: float = -math.inf
@@ -111,6 +116,8 @@ class ControlLoop:
         """Hand over an autonomous move (DRIVE); None cancels."""
         self.state.move = move
         self.state.move_done = move is None
+        self.state.move_blocked = False
+        self.state.blocked_since = math.inf
 
     def pause(self, reason: str) -> None:
         """Pause autonomy (camera lost, ...): autonomous moves stop until resume()."""
@@ -132,8 +139,9 @@ class ControlLoop:
             self.period.add(now - s.last_tick)
         s.last_tick = now
         s.cycles += 1
-        v, w = self._desired(st, now)
-        v, w = self._safe(st, v, w)
+        want_v, want_w = self._desired(st, now)
+        v, w = self._safe(st, want_v, want_w)
+        self._check_blocked(now, want_v, v)
         s.commanded = (v, w)
         self.base.drive(v, w)
         self.compute.add(self.clock.now() - now)
@@ -176,13 +184,25 @@ class ControlLoop:
             # Not only a veto at stop_distance: from speed the robot needs room to brake before it.
             room = (self._front_min(st) if v > 0 else self._rear_min(st)) - self.stop_distance
             if math.isfinite(room):
-                v_room = math.sqrt(2.0 * self.decel * max(0.0, room - abs(v) * SONAR_LATENCY))
+                # the latency term uses the speed the base has now (a standing robot may creep on)
+                v_room = math.sqrt(2.0 * self.decel * max(0.0, room - abs(st.v) * SONAR_LATENCY))
                 v = math.copysign(min(abs(v), v_room), v)
         if veto != s.veto:
             if veto:
                 self._on_event("veto", {"reason": veto})
             s.veto = veto
         return v, w
+
+    def _check_blocked(self, now: float, want_v: float, v: float) -> None:
+        s = self.state
+        if s.move is None or want_v <= 0.02 or v > 0.0:
+            s.blocked_since = math.inf
+            return
+        s.blocked_since = min(s.blocked_since, now)
+        if now - s.blocked_since >= BLOCKED_AFTER:
+            target = (round(s.move.x, 3), round(s.move.y, 3))
+            s.move, s.move_done, s.move_blocked, s.blocked_since = None, True, True, math.inf
+            self._on_event("move_blocked", {"reason": s.veto or "sonar", "target": target})
 
     def _sonar_poses(self) -> Sequence[tuple[float, float, float]]:
         """Disc poses (x, y, heading) [m, m, rad] of the connected base (BaseDriver.sonar_poses)."""

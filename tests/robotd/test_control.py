@@ -168,3 +168,43 @@ def test_paused_autonomy_does_not_move() -> None:
     tick(base, clock, 3)
     assert base.drives[-1] == (0.0, 0.0)
     assert ("paused", {"reason": "camera lost"}) in events
+
+
+def test_move_held_by_the_sonar_ends_blocked_instead_of_waiting_to_go_stale() -> None:
+    base, clock, ctl, events = make()
+    ctl.set_mode("auto")
+    ctl.set_move(Move(x=2.0, y=0.0, deadline=clock.now() + 60.0))
+    tick(base, clock, 5, sonar=(0.2, 5.0))  # 0.5 s held: still the same move
+    assert ctl.state.move is not None and base.drives[-1] == (0.0, 0.0)
+    tick(base, clock, 7, sonar=(0.2, 5.0))
+    assert ctl.state.move is None and ctl.state.move_done and ctl.state.move_blocked
+    assert [k for k, _ in events].count("move_blocked") == 1
+    assert not any(k == "stale_plan" for k, _ in events)
+    ctl.set_move(Move(x=0.0, y=2.0))  # a new move clears the flag
+    assert not ctl.state.move_blocked
+
+
+def test_a_brief_veto_does_not_end_the_move() -> None:
+    base, clock, ctl, events = make()
+    ctl.set_mode("auto")
+    ctl.set_move(Move(x=2.0, y=0.0))
+    tick(base, clock, 5, sonar=(0.2, 5.0))
+    tick(base, clock, 1)  # the echo went away (a person stepped through)
+    tick(base, clock, 8, sonar=(0.2, 5.0))
+    assert ctl.state.move is not None and base.drives[-1] == (0.0, 0.0)
+    assert not any(k == "move_blocked" for k, _ in events)
+
+
+def test_braking_room_limits_speed_but_a_standing_robot_may_creep_up() -> None:
+    base, clock = RecordingBase(), FakeClock()
+    ctl = ControlLoop(base, clock, cmd_timeout=0.6, stop_distance=0.3, max_v=0.5, max_omega=1.0, decel=0.3)
+    base._set_link_state(LinkState.READY)
+    ctl.set_velocity(0.4, 0.0)
+    tick(base, clock, sonar=(0.6, 5.0), v=0.4)  # 0.3 m of room at 0.4 m/s: braking limits the speed
+    assert 0.0 < base.drives[-1][0] < 0.4
+    # Standing 5 cm outside the stop distance: it may creep closer (the old latency term used the
+    # commanded speed and parked the robot here without a veto, until the move went stale).
+    tick(base, clock, sonar=(0.35, 5.0), v=0.0)
+    assert 0.05 < base.drives[-1][0] < 0.2
+    tick(base, clock, sonar=(0.29, 5.0), v=0.1)
+    assert base.drives[-1][0] == 0.0
