@@ -266,7 +266,7 @@ class EdgeMethod:
         feats = [t.to_feature() for t in self.reported_tracks()]
         metrics["features"] = len(feats)
         metrics["surface_features"] = len(self.confirmed_tracks()) - len(feats)
-        return MapUpdate(grid=grid, features=feats, metrics=metrics, timings=timings)
+        return MapUpdate(grid=grid, grid_is_occupancy=False, features=feats, metrics=metrics, timings=timings)
 
     def viewpoints(self, n: int = 5) -> list[Viewpoint]:
         """Viewpoint suggestions from the current topological map (odometry frame)."""

@@ -109,6 +109,9 @@ class MapUpdate:
     """A method's output after one THINK. Unused parts stay empty."""
 
     grid: OccupancyGrid | None = None
+    # False: the grid is evidence for display and eval (the edge method's votes, with ghost streaks
+    # along the rays), not occupancy a planner may treat as obstacles.
+    grid_is_occupancy: bool = True
     features: list[Feature] = field(default_factory=list)
     depth_points: list[DepthPoint] = field(default_factory=list)
     navpoly: NavPolygon | None = None

@@ -12,13 +12,15 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from robotd.config import load_config
+from robotd.cycle import CycleRecord
 from robotd.evaluate import METHOD_CONFIGS, Frame2D
 
 GOAL_WORLDS = ("office", "corridor", "arena", "cluttered")
@@ -29,7 +31,8 @@ SIM_SECONDS_PER_CYCLE = 15.0  # a run also ends after budget x this many simulat
 
 def goal_tolerance(radius: float) -> float:
     """Centre distance to the goal point at which the planner calls the goal reached [m]."""
-    return GOAL_HALF_SIZE + radius + SUCCESS_GAP * 0.8
+    # half the success gap: the rest is room for odometry drift (the goal is an odometry point)
+    return GOAL_HALF_SIZE + radius + SUCCESS_GAP * 0.5
 
 
 @dataclass
@@ -44,10 +47,12 @@ class RunResult:
     sim_time: float  # [s]
     wall_time: float  # [s]
     reason: str = ""
+    events: dict[str, int] = field(default_factory=dict)  # how often each daemon event fired
 
 
 async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, time_scale: float,
-                   state_dir: Path, config: str | None = None) -> RunResult:  # fmt: skip
+                   state_dir: Path, config: str | None = None,
+                   on_record: Callable[[CycleRecord], None] | None = None) -> RunResult:  # fmt: skip
     from drivers.sim.world import load_world
     from robotd.daemon import Daemon
 
@@ -78,6 +83,7 @@ async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, ti
         assert d.cycle is not None
         d.goal = d.cycle.goal = (goal_odom.x, goal_odom.y)
         d.cycle.goal_source = "command"
+        d.cycle.on_record = on_record
 
     daemon.on_ready = on_ready
     task = asyncio.create_task(daemon.run())
@@ -114,8 +120,9 @@ async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, ti
         daemon.stop_event.set()
         await task
     gap = dist - GOAL_HALF_SIZE - cfg.robot.radius  # robot edge to the goal post's face [m]
+    counts = {k: events.count(k) for k in sorted(set(events))}
     return RunResult(world, method, seed, gap <= SUCCESS_GAP, gap, collisions, cycles, sim_time,
-                     time.monotonic() - t0, reason)  # fmt: skip
+                     time.monotonic() - t0, reason, counts)  # fmt: skip
 
 
 def reachable_free(world: Any, radius: float, res: float) -> tuple[np.ndarray, tuple[float, float]]:
@@ -218,7 +225,7 @@ async def run_all(worlds: list[str], methods: list[str], runs: int, budget: int,
                                    state_dir=state_root / f"{world}-{method}-{seed}")  # fmt: skip
                 print(f"{world:<10} {method:<10} seed {seed}: {'ok ' if r.reached else 'FAIL'} gap {r.distance:.2f} m, "
                       f"{r.collisions} collisions, {r.cycles} cycles, {r.sim_time:.0f} s sim, {r.wall_time:.0f} s "
-                      f"({r.reason})", flush=True)  # fmt: skip
+                      f"({r.reason}) {r.events}", flush=True)  # fmt: skip
                 results.append(r)
     return results
 

@@ -29,6 +29,32 @@ SONAR_LATENCY = 0.3
 BLOCKED_AFTER = 1.0
 
 
+@dataclass(frozen=True, slots=True)
+class CorridorEcho:
+    """A sonar echo inside the corridor the robot sweeps [m, robot frame]."""
+
+    ahead: float  # from its disc, along the heading (what the veto compares with stop_distance)
+    x: float  # the echo's position from the robot centre
+    y: float
+
+
+def corridor_echoes(sonar: Sequence[float | None], poses: Sequence[tuple[float, float, float]], half: float,
+                    front: bool = True) -> list[CorridorEcho]:  # fmt: skip
+    """Echoes in front of (behind) the robot within `half` of its centre line."""
+    out = []
+    for i, r in enumerate(sonar):
+        if r is None or i >= len(poses) or r <= 0:
+            continue
+        sx, sy, a = poses[i]
+        ca = math.cos(a)
+        if (ca <= 0.05) if front else (ca >= -0.05):
+            continue
+        ey = sy + r * math.sin(a)
+        if abs(ey) <= half:
+            out.append(CorridorEcho(abs(r * ca), sx + r * ca, ey))
+    return out
+
+
 @dataclass
 class ControlState:
     mode: Mode = "idle"
@@ -210,26 +236,14 @@ class ControlLoop:
 
     def _sonar_min(self, st: BaseState, front: bool) -> float:
         """Free distance [m] ahead (behind) along the robot's own path: the nearest echo that lies in
-        the corridor the robot sweeps (half-width = radius + margin), measured along the heading.
+        the corridor the robot sweeps (half-width = radius + margin), measured from its disc along
+        the heading.
 
         An echo off to the side (a wall passed at 0.3 m, a door frame) does not stop the robot; one
         in its path does, even when a side disc hears it.
         """
-        poses = self._sonar_poses()
-        best = math.inf
-        half = self.radius + CORRIDOR_MARGIN
-        for i, r in enumerate(st.sonar):
-            if r is None or i >= len(poses) or r <= 0:
-                continue
-            _, sy, a = poses[i]
-            ca = math.cos(a)
-            if (ca <= 0.05) if front else (ca >= -0.05):
-                continue
-            ey = sy + r * math.sin(a)
-            if abs(ey) > half:
-                continue
-            best = min(best, abs(r * ca))
-        return best
+        hits = corridor_echoes(st.sonar, self._sonar_poses(), self.radius + CORRIDOR_MARGIN, front)
+        return min((h.ahead for h in hits), default=math.inf)
 
     def _front_min(self, st: BaseState) -> float:
         return self._sonar_min(st, True)

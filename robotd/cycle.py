@@ -28,7 +28,7 @@ from planning.types import Plan, PlanInput, Planner
 from robotd import payloads
 from robotd.bus import Bus, dumps
 from robotd.config import Config
-from robotd.control import ControlLoop
+from robotd.control import CORRIDOR_MARGIN, ControlLoop, corridor_echoes
 from robotd.motion import Move
 from robotd.persist import StateError, StateStore
 
@@ -36,6 +36,7 @@ IDLE_POLL = 0.2  # [s] how often an idle cycle checks whether it has work
 SONAR_OBSTACLE_RANGE = 0.8  # [m] forward sonar echoes nearer than this are obstacle points for the planner
 SONAR_OBSTACLE_HALF_ANGLE = math.radians(35)
 FEATURE_OBSTACLE_CONFIDENCE = 0.5  # edge features (vertical edges = object corners) this sure are obstacles
+BLOCK_SPACING = 0.05  # [m] between the points of the barrier a blocked move leaves behind
 LOOK_TIMEOUT = 60.0  # [s] a full 15-position PTU scan at real speeds stays well under this
 
 
@@ -185,6 +186,29 @@ class Cycle:
         if pts:
             self.obstacles = _dedup(np.vstack([self.obstacles, np.array(pts)]), 0.05)
 
+    def _blocked_obstacles(self) -> None:
+        """The sonar stopped the last move: what blocked it becomes a barrier for the planner.
+
+        One echo is a point the planner could aim just past (its clearance is the robot radius,
+        less than the stop distance the veto keeps), so the barrier spans the whole corridor the
+        robot sweeps, at the nearest echo in it, across the heading.
+        """
+        base = self.devices.base
+        st = base.last_state
+        if st is None or not self.control.state.move_blocked:
+            return
+        half = self.cfg.robot.radius + CORRIDOR_MARGIN
+        hits = corridor_echoes(st.sonar, base.sonar_poses, half)
+        if not hits:
+            return
+        near = min(hits, key=lambda h: h.x)
+        n = int(2 * half / BLOCK_SPACING) + 1
+        c, s = math.cos(st.heading), math.sin(st.heading)
+        lat = np.linspace(-half, half, n)
+        pts = np.column_stack([st.x + c * near.x - s * lat, st.y + s * near.x + c * lat])
+        self.obstacles = _dedup(np.vstack([self.obstacles, pts]), 0.05)
+        self.event("blocked_barrier", {"ahead": round(near.x, 3), "points": n})
+
     def _look_for_goal(self, look: Look) -> None:
         """Template-match the goal post; a sighting sets the goal unless a person commanded one."""
         from mapping.goal_detect import detect_goal
@@ -224,7 +248,7 @@ class Cycle:
 
     def _plan_input(self, pose: Pose2D, mode: str, updates: dict[str, MapUpdate]) -> PlanInput:
         nav = next((u.navpoly for u in updates.values() if u.navpoly is not None), None)
-        grid = next((u.grid for u in updates.values() if u.grid is not None), None)
+        grid = next((u.grid for u in updates.values() if u.grid is not None and u.grid_is_occupancy), None)
         feats = tuple(f for u in updates.values() for f in u.features)
         return PlanInput(
             pose=pose,
@@ -340,6 +364,7 @@ class Cycle:
         t0 = time.perf_counter()
         look = None
         self._sonar_obstacles()
+        self._blocked_obstacles()
         if self.devices.camera is not None and self.methods:
             look = await self.look()
         timings["look"] = time.perf_counter() - t0
