@@ -50,6 +50,11 @@ class DetectorParams:
     periodic_max: float = 0.1  # [fraction of the image width] (64 px at 640)
     periodic_tol: float = 0.25
     periodic_votes: bool = True  # False: drop those edges like the ambiguous ones
+    # Measure edges that change colour at the centre line above and below it (see the detector).
+    # Off by default: it finds the goal post's and checkered boxes' silhouettes (a checker row
+    # boundary at camera height), but their checker lines then make ghosts and periodic flags on
+    # the corners, and over office, cluttered and arena it added false features, no found ones.
+    split_lines: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,6 +113,21 @@ def detect_vertical_edges(image: NDArray[np.uint8], params: DetectorParams, cent
             g_rows += mk * strip[:, k : k + n]
     g = g_rows.mean(axis=0)  # (n, 3) the five-line mask response
     mag = np.sqrt(np.sum(g * g, axis=1))
+    # Departure: an edge whose colours change at the centre line (a texture boundary at camera
+    # height, e.g. a checker row boundary, projects onto the centre line at every range) has
+    # opposite gradients above and below it that cancel in the five-line mean. Such an edge is
+    # measured on the lines above and below the centre line separately (the centre line, which
+    # straddles the boundary, left out) and keeps the gradient of the lines above it.
+    split = np.zeros(n, dtype=bool)
+    above, below = vc - 1 - r0, vc + 1 - r0  # last line above / first line below the centre line
+    if params.split_lines and above >= 0 and below < strip.shape[0]:
+        gu = g_rows[: above + 1].mean(axis=0)
+        gl = g_rows[below:].mean(axis=0)
+        mu = np.sqrt(np.sum(gu * gu, axis=1))
+        ml = np.sqrt(np.sum(gl * gl, axis=1))
+        split = np.minimum(mu, ml) > mag
+        mag = np.where(split, np.minimum(mu, ml), mag)
+        g = np.where(split[:, None], gu, g)
     # Local maxima (plateaus keep their left end) above the threshold.
     peak = np.zeros(n, dtype=bool)
     thr = max(params.threshold, params.noise_factor * float(np.median(mag))) if n else params.threshold
@@ -115,9 +135,19 @@ def detect_vertical_edges(image: NDArray[np.uint8], params: DetectorParams, cent
     idx = np.flatnonzero(peak)
     if len(idx) and params.line_consistency > 0:
         # Projection of each line's gradient onto the mean gradient direction.
-        gn = g[idx] / mag[idx, None]
+        gn = g[idx] / np.maximum(np.sqrt(np.sum(g[idx] ** 2, axis=1)), 1e-9)[:, None]
         proj = np.einsum("lnc,nc->ln", g_rows[:, idx], gn)
-        idx = idx[proj.min(axis=0) >= params.line_consistency * mag[idx]]
+        ok = proj.min(axis=0) >= params.line_consistency * mag[idx]
+        sp = split[idx]
+        if sp.any():
+            # a split edge: the lines above along its (upper) gradient, those below along theirs
+            gl_n = g_rows[below:, idx].mean(axis=0)
+            gl_n /= np.maximum(np.sqrt(np.sum(gl_n * gl_n, axis=1)), 1e-9)[:, None]
+            p_low = np.einsum("lnc,nc->ln", g_rows[below:, idx], gl_n).min(axis=0)
+            p_up = proj[: above + 1].min(axis=0)
+            ok_split = np.minimum(p_up, p_low) >= params.line_consistency * mag[idx]
+            ok = np.where(sp, ok_split, ok)
+        idx = idx[ok]
     if len(idx) > 1 and params.min_separation > 1:
         idx = _suppress(idx, mag[idx], params.min_separation)
     # Sub-pixel position from a parabola through the magnitude at u-1, u, u+1.

@@ -31,7 +31,14 @@ class FeatureParams:
     peak_min_new: float = 0.5  # votes this frame added around a peak for it to be measured
     nms_radius: float = 0.06  # peaks closer than this are one peak
     window: float = 0.08  # half-size of the window the covariance is measured in
-    smooth_sigma: float = 1.0  # [cells] smoothing before peak search (sampling noise of votes)
+    # [cells] smoothing before peak search (sampling noise of votes). A vote across a ray is often
+    # under a cell wide (3 mm robot + pixel error at 1-3 m) and a 1-cell blur halved such thin
+    # ridges, so edges seen from few frames (near ones that soon leave the view) never reached
+    # `peak_min_evidence`. Measured (edges found / false): robotd eval on office, cluttered and
+    # arena (office seeds 0-4, the others 0-2; 101 placeable edges) 1.0: 39/19, 0.5: 44/17, 0:
+    # 46/19; the offline office
+    # drive (camera 0.55 m, seeds 0-4, 45) 1.0: 25/0, 0.5: 23/2, 0: 21/4. 0.5 is best over both.
+    smooth_sigma: float = 0.5
     match_bound: float = 0.05  # Bhattacharyya error bound above which two Gaussians match
     min_sigma: float = 0.003  # floor on a fused feature's std along any axis
     merge_distance: float = 0.03  # features closer than this are merged after an update

@@ -123,8 +123,10 @@ async def test_robotd_eval_office(tmp_path: Path) -> None:
     """The acceptance drive through `robotd eval` (seed 0, ~15 s): accurate, few false features.
 
     The daemon's timing makes runs vary a little (one feature more or less); the bounds hold
-    with a margin over seeds 0-4 (found 5-6 of 16, placeable 0.45-0.60, false 0-1 of 6, median
-    8-12 mm).
+    with a margin over seeds 0-4 (found 5-7 of 16, placeable 0.45-0.70, false 0-1 of 6-7, median
+    8-15 mm). The other worlds (config/routes/edges-cluttered.yaml, edges-arena.yaml) are not
+    asserted: there the method finds 20-60 % of the placeable edges with 0-80 % false features
+    (see the report of issue 5).
     """
     from robotd.evaluate import run_eval
 

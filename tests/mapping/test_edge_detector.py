@@ -126,3 +126,23 @@ def test_a_pattern_cut_by_the_image_border_is_flagged_up_to_the_border() -> None
     np.testing.assert_allclose(e.u, us, atol=0.3)
     assert e.in_pattern()[e.u > 420].all()  # 610: the next stripe boundary would be past the border
     assert not e.in_pattern()[e.u < 420].any()  # 400: the pattern's end, 40: a lone edge
+
+
+def test_an_edge_that_changes_colour_at_the_centre_line_is_found_with_split_lines() -> None:
+    """A checkered post's silhouette with a row boundary on the centre line (a checker boundary at
+    camera height): white over black against grey, so the five-line mean gradient cancels."""
+    top = _columns_image([300.0], [(120, 120, 120), (230, 230, 230)], seed=2)
+    bottom = _columns_image([300.0], [(120, 120, 120), (30, 30, 30)], seed=3)
+    img = np.where(np.arange(480)[:, None, None] < 240, top, bottom).astype(np.uint8)
+    assert not np.any(np.abs(detect_vertical_edges(img, DetectorParams(), 240).u - 300.0) < 1.0)
+    e = detect_vertical_edges(img, DetectorParams(split_lines=True), 240)
+    k = np.flatnonzero(np.abs(e.u - 300.0) < 0.3)
+    assert len(k) == 1
+    # it keeps the gradient of the lines above the centre line: grey to white (+110 over the mask)
+    np.testing.assert_allclose(e.gradient[k[0]], 110 / 3, rtol=0.1)
+    # an ordinary edge is measured as before
+    plain = _columns_image([300.0], [(120, 120, 120), (230, 230, 230)], seed=2)
+    a = detect_vertical_edges(plain, DetectorParams(), 240)
+    b = detect_vertical_edges(plain, DetectorParams(split_lines=True), 240)
+    np.testing.assert_allclose(a.u, b.u)
+    np.testing.assert_allclose(a.gradient, b.gradient)

@@ -1,0 +1,22 @@
+# Edge-grid drive on the arena world: 20 frames, 100 mm steps from its start position, heading 60 deg
+# (the start heading, 45 deg, runs the robot into the camouflaged crate).
+- {x: 0.6000, y: 0.6000, heading: 60}
+- {x: 0.6500, y: 0.6866, heading: 60}
+- {x: 0.7000, y: 0.7732, heading: 60}
+- {x: 0.7500, y: 0.8598, heading: 60}
+- {x: 0.8000, y: 0.9464, heading: 60}
+- {x: 0.8500, y: 1.0330, heading: 60}
+- {x: 0.9000, y: 1.1196, heading: 60}
+- {x: 0.9500, y: 1.2062, heading: 60}
+- {x: 1.0000, y: 1.2928, heading: 60}
+- {x: 1.0500, y: 1.3794, heading: 60}
+- {x: 1.1000, y: 1.4660, heading: 60}
+- {x: 1.1500, y: 1.5526, heading: 60}
+- {x: 1.2000, y: 1.6392, heading: 60}
+- {x: 1.2500, y: 1.7258, heading: 60}
+- {x: 1.3000, y: 1.8124, heading: 60}
+- {x: 1.3500, y: 1.8990, heading: 60}
+- {x: 1.4000, y: 1.9856, heading: 60}
+- {x: 1.4500, y: 2.0722, heading: 60}
+- {x: 1.5000, y: 2.1588, heading: 60}
+- {x: 1.5500, y: 2.2454, heading: 60}

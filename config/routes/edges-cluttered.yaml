@@ -1,0 +1,21 @@
+# Edge-grid drive on the cluttered world: 20 frames, 100 mm steps from its start pose along its heading.
+- {x: 0.8000, y: 0.8000, heading: 45}
+- {x: 0.8707, y: 0.8707, heading: 45}
+- {x: 0.9414, y: 0.9414, heading: 45}
+- {x: 1.0121, y: 1.0121, heading: 45}
+- {x: 1.0828, y: 1.0828, heading: 45}
+- {x: 1.1536, y: 1.1536, heading: 45}
+- {x: 1.2243, y: 1.2243, heading: 45}
+- {x: 1.2950, y: 1.2950, heading: 45}
+- {x: 1.3657, y: 1.3657, heading: 45}
+- {x: 1.4364, y: 1.4364, heading: 45}
+- {x: 1.5071, y: 1.5071, heading: 45}
+- {x: 1.5778, y: 1.5778, heading: 45}
+- {x: 1.6485, y: 1.6485, heading: 45}
+- {x: 1.7192, y: 1.7192, heading: 45}
+- {x: 1.7899, y: 1.7899, heading: 45}
+- {x: 1.8607, y: 1.8607, heading: 45}
+- {x: 1.9314, y: 1.9314, heading: 45}
+- {x: 2.0021, y: 2.0021, heading: 45}
+- {x: 2.0728, y: 2.0728, heading: 45}
+- {x: 2.1435, y: 2.1435, heading: 45}
