@@ -31,8 +31,13 @@ SIM_SECONDS_PER_CYCLE = 15.0  # a run also ends after budget x this many simulat
 
 def goal_tolerance(radius: float) -> float:
     """Centre distance to the goal point at which the planner calls the goal reached [m]."""
-    # half the success gap: the rest is room for odometry drift (the goal is an odometry point)
-    return GOAL_HALF_SIZE + radius + SUCCESS_GAP * 0.5
+    # within the success gap with room for drift, outside the ~0.18 m the sonar veto keeps head-on
+    return GOAL_HALF_SIZE + radius + SUCCESS_GAP * 0.8
+
+
+def goal_blocked_reach(radius: float) -> float:
+    """Centre distance within which "as close as the obstacles allow" counts as reached [m]."""
+    return GOAL_HALF_SIZE + radius + SUCCESS_GAP * 0.9
 
 
 @dataclass
@@ -66,6 +71,7 @@ async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, ti
         f"sim.world={world_path}", f"sim.seed={seed}", f"mapping.methods=[{method}]", f"sim.time_scale={time_scale}",
         "zenoh.listen=[tcp/127.0.0.1:0]", f"robot.state_dir={state_dir}",
         f"planning.goal_tolerance={tolerance}", "robot.save_period=1000",
+        f"planning.params.goal_blocked_reach={goal_blocked_reach(radius)}",
     ])  # fmt: skip
     fr = Frame2D(w.start.x, w.start.y, w.start.heading)
     goal_odom = fr.inverse_pose(w.goal.x, w.goal.y, 0.0)
@@ -81,8 +87,8 @@ async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, ti
 
     def on_ready(d: Daemon) -> None:
         assert d.cycle is not None
-        d.goal = d.cycle.goal = (goal_odom.x, goal_odom.y)
-        d.cycle.goal_source = "command"
+        d.goal = (goal_odom.x, goal_odom.y)
+        d.cycle.set_goal(goal_odom.x, goal_odom.y)
         d.cycle.on_record = on_record
 
     daemon.on_ready = on_ready
@@ -215,18 +221,38 @@ def table(results: list[RunResult]) -> str:
     return "\n".join(out)
 
 
-async def run_all(worlds: list[str], methods: list[str], runs: int, budget: int, time_scale: float,
-                  state_root: Path) -> list[RunResult]:  # fmt: skip
+def run_in_process(world: str, method: str, seed: int, budget: int, time_scale: float) -> RunResult:
+    """One run in its own Python process (`--one`): a run's threads, ptys and GIL are its own, and
+    `--jobs` runs several at once."""
+    import json
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "robotd.acceptance", "--one", f"{world},{method},{seed}", "--budget", str(budget),
+           "--time-scale", str(time_scale)]  # fmt: skip
+    out = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
+    if out.returncode != 0 or not lines:
+        tail = (out.stderr or out.stdout).strip().splitlines()[-3:]
+        return RunResult(world, method, seed, False, math.nan, 0, 0, 0.0, 0.0, "crashed: " + " | ".join(tail))
+    return RunResult(**json.loads(lines[-1]))
+
+
+def run_all(worlds: list[str], methods: list[str], runs: int, budget: int, time_scale: float,
+            jobs: int = 1) -> list[RunResult]:  # fmt: skip
+    from concurrent.futures import ThreadPoolExecutor
+
+    todo = [(w, m, seed) for w in worlds for m in methods for seed in range(runs)]
     results = []
-    for world in worlds:
-        for method in methods:
-            for seed in range(runs):
-                r = await run_once(world, method, seed, budget_cycles=budget, time_scale=time_scale,
-                                   state_dir=state_root / f"{world}-{method}-{seed}")  # fmt: skip
-                print(f"{world:<10} {method:<10} seed {seed}: {'ok ' if r.reached else 'FAIL'} gap {r.distance:.2f} m, "
-                      f"{r.collisions} collisions, {r.cycles} cycles, {r.sim_time:.0f} s sim, {r.wall_time:.0f} s "
-                      f"({r.reason}) {r.events}", flush=True)  # fmt: skip
-                results.append(r)
+    with ThreadPoolExecutor(max(1, jobs)) as pool:
+        futures = [pool.submit(run_in_process, w, m, seed, budget, time_scale) for w, m, seed in todo]
+        for f in futures:
+            r = f.result()
+            ok = "ok " if r.reached else "FAIL"
+            print(f"{r.world:<10} {r.method:<10} seed {r.seed}: {ok} gap {r.distance:.2f} m, "
+                  f"{r.collisions} collisions, {r.cycles} cycles, {r.sim_time:.0f} s sim, {r.wall_time:.0f} s "
+                  f"({r.reason}) {r.events}", flush=True)  # fmt: skip
+            results.append(r)
     return results
 
 
@@ -242,10 +268,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--time-scale", type=float, default=2.0)
     ap.add_argument("--log-level", default="error", choices=["debug", "info", "warning", "error"])
     ap.add_argument("--explore", action="store_true", help="explore mode: seen share of the reachable free area")
+    ap.add_argument("--jobs", type=int, default=1, help="runs at once (each in its own process)")
+    ap.add_argument("--one", metavar="WORLD,METHOD,SEED", help=argparse.SUPPRESS)  # a child of --jobs
     args = ap.parse_args(argv)
     from robotd.logs import setup_logging
 
     setup_logging(args.log_level, "console")
+    if args.one:
+        import dataclasses
+        import json
+
+        world, method, seed = args.one.split(",")
+        with tempfile.TemporaryDirectory(prefix="robotd-acceptance-") as tmp:
+            one = asyncio.run(run_once(world, method, int(seed), budget_cycles=args.budget,
+                                       time_scale=args.time_scale, state_dir=Path(tmp)))  # fmt: skip
+        print(json.dumps(dataclasses.asdict(one)), flush=True)
+        return 0
     if args.explore:
         with tempfile.TemporaryDirectory(prefix="robotd-explore-") as tmp:
             for world in args.worlds.split(","):
@@ -263,9 +301,8 @@ def main(argv: list[str] | None = None) -> int:
                         )
                         print(r, flush=True)
         return 0
-    with tempfile.TemporaryDirectory(prefix="robotd-acceptance-") as tmp:
-        results = asyncio.run(run_all(args.worlds.split(","), args.methods.split(","), args.runs, args.budget,
-                                      args.time_scale, Path(tmp)))  # fmt: skip
+    results = run_all(args.worlds.split(","), args.methods.split(","), args.runs, args.budget, args.time_scale,
+                      args.jobs)  # fmt: skip
     print(table(results))
     return 0
 

@@ -37,6 +37,7 @@ SONAR_OBSTACLE_RANGE = 0.8  # [m] forward sonar echoes nearer than this are obst
 SONAR_OBSTACLE_HALF_ANGLE = math.radians(35)
 FEATURE_OBSTACLE_CONFIDENCE = 0.5  # edge features (vertical edges = object corners) this sure are obstacles
 BLOCK_SPACING = 0.05  # [m] between the points of the barrier a blocked move leaves behind
+GOAL_SNAP = 1.0  # [m] a goal post sighted this near a commanded goal is that goal
 LOOK_TIMEOUT = 60.0  # [s] a full 15-position PTU scan at real speeds stays well under this
 
 
@@ -87,6 +88,7 @@ class Cycle:
         self.goal: tuple[float, float] | None = None
         self.goal_source = ""  # "command" (cmd/goal) or "detected" (the goal post seen in a frame)
         self.goal_sightings: list[tuple[float, float]] = []
+        self.goal_commanded: tuple[float, float] | None = None  # as cmd/goal gave it (odometry frame)
         self.route: list[Pose2D] | None = None  # eval: visit these (odometry frame) in order
         self.route_done = asyncio.Event()
         self.on_record: Callable[[CycleRecord], None] | None = None
@@ -209,8 +211,16 @@ class Cycle:
         self.obstacles = _dedup(np.vstack([self.obstacles, pts]), 0.05)
         self.event("blocked_barrier", {"ahead": round(near.x, 3), "points": n})
 
+    def set_goal(self, x: float, y: float) -> None:
+        """A commanded goal (cmd/goal, odometry frame)."""
+        self.goal = self.goal_commanded = (x, y)
+        self.goal_source = "command"
+        self.goal_sightings.clear()
+
     def _look_for_goal(self, look: Look) -> None:
-        """Template-match the goal post; a sighting sets the goal unless a person commanded one."""
+        """Template-match the goal post. A sighting sets the goal when none was commanded; near a
+        commanded goal (within GOAL_SNAP) it refines it: the commanded point carries the odometry
+        drift of the whole run, a sighting only the drift since it was taken."""
         from mapping.goal_detect import detect_goal
 
         views = look.views if len(look.views) <= 2 else look.views[::2]  # one frame of each stereo pair
@@ -219,7 +229,13 @@ class Cycle:
             if s is None:
                 continue
             self.goal_sightings.append((s.x, s.y))
-            if self.goal_source != "command":
+            if self.goal_source == "command" and self.goal_commanded is not None:
+                cx, cy = self.goal_commanded
+                near = [p for p in self.goal_sightings[-10:] if math.hypot(p[0] - cx, p[1] - cy) <= GOAL_SNAP]
+                if near:
+                    pts = np.array(near[-5:])
+                    self.goal = (float(np.median(pts[:, 0])), float(np.median(pts[:, 1])))
+            elif self.goal_source != "command":
                 pts = np.array(self.goal_sightings[-10:])
                 first = self.goal is None
                 self.goal = (float(np.median(pts[:, 0])), float(np.median(pts[:, 1])))

@@ -172,8 +172,7 @@ class Daemon:
         elif isinstance(cmd, GoalCmd):
             self.goal = (cmd.x, cmd.y)
             if self.cycle is not None:
-                self.cycle.goal = self.goal
-                self.cycle.goal_source = "command"
+                self.cycle.set_goal(cmd.x, cmd.y)
             self.event("goal", {"x": cmd.x, "y": cmd.y})
         elif isinstance(cmd, MotorsCmd):
             ctl.enable_motors(cmd.enable)

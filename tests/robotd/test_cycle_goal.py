@@ -1,0 +1,66 @@
+"""The cycle's goal bookkeeping: a goal post seen near a commanded goal corrects the goal's drift."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from drivers.clock import FakeClock
+from drivers.sim.render import Renderer
+from drivers.sim.world import parse_world
+from mapping.camera import CameraMount, Intrinsics
+from mapping.types import Look, Pose2D, View
+from robotd.config import load_config
+from robotd.cycle import Cycle
+
+INTR = Intrinsics.from_fov(640, 480, math.radians(60))
+MOUNT = CameraMount(0.1, 0.0, 0.6)
+
+
+@pytest.fixture(scope="module")
+def look() -> Look:
+    """One frame from (-2.5, 0.3) facing east, the goal post at the origin (world = odometry frame)."""
+    doc: dict[str, Any] = {
+        "version": 1,
+        "floor": {"texture": {"pattern": "noise", "colour": [128, 118, 100], "contrast": 0.06, "scale": 0.02}},
+        "walls": [{"points": [[-8, -8], [8, -8], [8, 8], [-8, 8], [-8, -8]], "height": 2.4,
+                   "texture": {"pattern": "plain", "colour": [205, 200, 190]}}],
+        "start": {"x": -2.5, "y": 0.3, "heading": 0},
+        "goal": {"position": [0.0, 0.0]},
+    }  # fmt: skip
+    pose = Pose2D(-2.5, 0.3, 0.0)
+    view = View(np.zeros((1, 1, 3), np.uint8), 0.0, pose, INTR, MOUNT)
+    img = Renderer(parse_world(doc, "test"), INTR).render(view.camera_pose(), rng=np.random.default_rng(0))
+    return Look(views=(View(img, 0.0, pose, INTR, MOUNT),), pose=pose)
+
+
+def cycle() -> tuple[Cycle, list[str]]:
+    events: list[str] = []
+    c = Cycle(load_config(None), FakeClock(), None, None, None, [], None,  # type: ignore[arg-type]
+              lambda kind, *a: events.append(kind))  # fmt: skip
+    return c, events
+
+
+def test_a_sighting_near_the_commanded_goal_replaces_its_drifted_position(look: Look) -> None:
+    c, _ = cycle()
+    c.set_goal(0.35, -0.25)  # the commanded point, off by the odometry drift of the run
+    c._look_for_goal(look)
+    assert c.goal is not None and math.hypot(*c.goal) < 0.08
+    assert c.goal_source == "command" and c.goal_commanded == (0.35, -0.25)
+
+
+def test_a_post_far_from_the_commanded_goal_is_not_it(look: Look) -> None:
+    c, _ = cycle()
+    c.set_goal(3.0, 2.0)
+    c._look_for_goal(look)
+    assert c.goal == (3.0, 2.0)
+
+
+def test_without_a_command_the_sighting_is_the_goal(look: Look) -> None:
+    c, events = cycle()
+    c._look_for_goal(look)
+    assert c.goal is not None and math.hypot(*c.goal) < 0.08
+    assert c.goal_source == "detected" and events == ["goal_seen"]
