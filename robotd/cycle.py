@@ -24,6 +24,8 @@ from drivers.clock import Clock
 from drivers.link import LinkState
 from mapping.camera import CameraMount, Intrinsics
 from mapping.types import Feature, HeadPose, Look, MappingMethod, MapUpdate, OccupancyGrid, Pose2D, View
+from planning.coverage import FloorCoverage
+from planning.rewards import occupied_points, thin_points
 from planning.types import Plan, PlanInput, Planner
 from robotd import payloads
 from robotd.bus import Bus, dumps
@@ -37,6 +39,8 @@ SONAR_OBSTACLE_RANGE = 0.8  # [m] forward sonar echoes nearer than this are obst
 SONAR_OBSTACLE_HALF_ANGLE = math.radians(35)
 FEATURE_OBSTACLE_CONFIDENCE = 0.5  # edge features (vertical edges = object corners) this sure are obstacles
 BLOCK_SPACING = 0.05  # [m] between the points of the barrier a blocked move leaves behind
+FRONTIER_GIVE_UP = 3  # LOOKs taken within FRONTIER_REACH of a frontier point before it is given up
+FRONTIER_REACH = 0.6  # [m] (it lies behind something the robot cannot pass or see past)
 GOAL_SNAP = 1.0  # [m] a goal post sighted this near a commanded goal is that goal
 LOOK_TIMEOUT = 60.0  # [s] a full 15-position PTU scan at real speeds stays well under this
 
@@ -94,6 +98,9 @@ class Cycle:
         self.on_record: Callable[[CycleRecord], None] | None = None
         self.obstacles = np.zeros((0, 2))
         self.exploration = np.zeros((0, 2))
+        self.coverage = FloorCoverage()  # the floor the camera has seen: frontier = exploration points
+        self.frontier = np.zeros((0, 2))
+        self.looked_from = np.zeros((0, 2))  # robot positions of the LOOKs so far
         self.latest: dict[str, MapUpdate] = {}
         self.latest_plan: Plan | None = None
         self.cycles = 0
@@ -159,6 +166,9 @@ class Cycle:
             updates[m.name] = m.think(Look(views=views, pose=look.pose))
             timings[f"think_{m.name}"] = time.perf_counter() - t0
         self._accumulate(updates)
+        t0 = time.perf_counter()
+        self._update_frontier(look, updates)
+        timings["frontier"] = time.perf_counter() - t0
         if self.cfg.planning.detect_goal:
             t0 = time.perf_counter()
             self._look_for_goal(look)
@@ -169,6 +179,24 @@ class Cycle:
             plan = self.planner.plan(self._plan_input(look.pose, mode, updates))
             timings["plan"] = time.perf_counter() - t0
         return updates, plan, timings
+
+    def _update_frontier(self, look: Look, updates: dict[str, MapUpdate]) -> None:
+        """Coverage of this LOOK's frames, then the frontier points still worth a visit."""
+        obstacles = self.obstacles
+        grid = next((u.grid for u in updates.values() if u.grid is not None and u.grid_is_occupancy), None)
+        if grid is not None:
+            occ = occupied_points(grid.prob, grid.resolution, grid.origin, 0.65)
+            if len(occ):
+                obstacles = np.vstack([obstacles, thin_points(occ, 0.1)])
+        for v in look.views:
+            self.coverage.add_view(v.camera_pose(), v.intrinsics, obstacles)
+        here = np.array([[look.pose.x, look.pose.y]])
+        self.looked_from = np.vstack([self.looked_from, here])
+        pts = self.coverage.frontier(obstacles, self.cfg.robot.radius)
+        if len(pts):
+            d = np.hypot(pts[:, None, 0] - self.looked_from[None, :, 0], pts[:, None, 1] - self.looked_from[None, :, 1])
+            pts = pts[np.count_nonzero(d <= FRONTIER_REACH, axis=1) < FRONTIER_GIVE_UP]
+        self.frontier = pts
 
     def _sonar_obstacles(self) -> None:
         """Sonar echoes become obstacle points too: the camera's near blind zone is the sonar's."""
@@ -271,7 +299,7 @@ class Cycle:
             mode="auto" if mode == "auto" else "explore",
             goal=self.goal,
             obstacle_points=self.obstacles,
-            exploration_points=self.exploration,
+            exploration_points=np.vstack([self.exploration, self.frontier]),
             navpoly=nav,
             grid=grid,
             features=feats,

@@ -1,0 +1,60 @@
+"""Floor coverage by the camera model and its frontier (exploration points for every method)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mapping.camera import CameraMount, Intrinsics, camera_pose
+from planning.coverage import CoverageParams, FloorCoverage
+
+INTR = Intrinsics.from_fov(320, 240, math.radians(60))
+MOUNT = CameraMount(0.0, 0.0, 0.5)  # level camera 0.5 m up: the floor shows from ~1.5 m on
+NONE = np.zeros((0, 2))
+
+
+def seen_at(cov: FloorCoverage, x: float, y: float) -> bool:
+    c, r = np.floor((np.array([x, y]) - cov.origin) / cov.params.resolution).astype(int)
+    return bool(cov.seen[r, c])
+
+
+def test_a_view_marks_the_floor_in_its_wedge_only() -> None:
+    cov = FloorCoverage(CoverageParams(max_range=3.0))
+    new = cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)
+    assert new > 50 and math.isclose(cov.seen_area(), new * 0.01)
+    assert seen_at(cov, 2.5, 0.0) and seen_at(cov, 2.5, 0.8)  # ahead, inside the 30 deg half-angle
+    assert not seen_at(cov, 2.5, 2.0)  # outside the field of view
+    assert not seen_at(cov, 0.5, 0.0)  # below the image: too near for a level camera at 0.5 m
+    assert not seen_at(cov, -2.0, 0.0) and not seen_at(cov, 3.5, 0.0)  # behind; beyond max_range
+    assert cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE) == 0
+
+
+def test_known_obstacles_hide_what_lies_behind_them() -> None:
+    cov = FloorCoverage()
+    cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, np.array([[1.8, 0.0]]))
+    assert seen_at(cov, 1.7, 0.0) and not seen_at(cov, 2.6, 0.0)
+    assert seen_at(cov, 2.6, 0.6)  # another bearing
+
+
+def test_frontier_is_the_rim_of_the_seen_floor_and_keeps_clear_of_obstacles() -> None:
+    cov = FloorCoverage(CoverageParams(max_range=3.0))
+    for k in range(8):  # look all round from the origin (overlapping views)
+        cov.add_view(camera_pose(0.0, 0.0, k * math.pi / 4, MOUNT), INTR, NONE)
+    pts = cov.frontier(NONE, clearance=0.26)
+    r = np.hypot(pts[:, 0], pts[:, 1])
+    assert len(pts) >= 12
+    # the rim: the inner edge (~1.5 m, the floor the level camera cannot see) and the outer (3 m)
+    assert np.all((np.abs(r - 3.0) < 0.35) | (r < 1.9))
+    assert np.any(np.abs(r - 3.0) < 0.35) and np.any(r < 1.9)
+    blocked = cov.frontier(np.array([[3.0, 0.0]]), clearance=0.5)
+    assert np.all(np.hypot(blocked[:, 0] - 3.0, blocked[:, 1]) >= 0.5)
+
+
+def test_the_raster_grows_without_moving_what_was_seen() -> None:
+    cov = FloorCoverage(CoverageParams(max_range=2.5))
+    cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)
+    before = cov.seen_area()
+    cov.add_view(camera_pose(20.0, -15.0, math.pi, MOUNT), INTR, NONE)  # far outside the first raster
+    assert seen_at(cov, 2.0, 0.0) and seen_at(cov, 18.0, -15.0)
+    assert math.isclose(cov.seen_area(), 2 * before, rel_tol=0.05)
