@@ -166,6 +166,9 @@ class BoticelliPlanner:
             info["goal_distance"] = d_goal
             if d_goal <= p.goal_tolerance:
                 return self._done(t0, info, "goal reached")
+            if inp.blocked and d_goal <= p.goal_blocked_reach:
+                # the sonar will not let the robot nearer (the post, or walls beside it)
+                return self._done(t0, info, "goal reached (as close as the sonar allows)")
         exploration_left = len(scene.rewards.attractors) - len(scene.views)
         if scene.explore and exploration_left == 0:
             reason = (

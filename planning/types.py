@@ -23,6 +23,7 @@ class PlanInput:
     features: tuple[Feature, ...] = ()
     robot_radius: float = 0.26
     max_step: float = 0.3  # [m] longest move of one DRIVE
+    blocked: bool = False  # the last move ended because the sonar held the robot still
 
 
 @dataclass(frozen=True)

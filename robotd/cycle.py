@@ -305,6 +305,7 @@ class Cycle:
             features=feats,
             robot_radius=self.cfg.robot.radius,
             max_step=self.cfg.planning.step,
+            blocked=self.control.state.move_blocked,
         )
 
     # --- publish --------------------------------------------------------------------------------

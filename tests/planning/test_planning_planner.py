@@ -136,6 +136,16 @@ def test_goal_post_reached_as_close_as_the_obstacles_allow() -> None:
     assert math.dist((pose.x, pose.y), (3.0, 0.0)) < 0.36 + RADIUS + 0.15
 
 
+def test_a_goal_the_sonar_blocks_short_of_is_reached_only_near_it() -> None:
+    # free to the planner, but the last move was held still by the sonar (walls beside the post)
+    pl = BoticelliPlanner(PlannerParams(goal_tolerance=0.3, goal_blocked_reach=0.7))
+    none = np.zeros((0, 2))
+    near = pl.plan(inp(Pose2D(0, 0, 0), (0.6, 0.0), none, blocked=True))
+    assert near.reached and "sonar" in near.reason
+    assert not pl.plan(inp(Pose2D(0, 0, 0), (0.6, 0.0), none)).reached  # not blocked: go on
+    assert not pl.plan(inp(Pose2D(0, 0, 0), (1.5, 0.0), none, blocked=True)).reached  # too far: replan
+
+
 def test_a_free_goal_behind_a_small_obstacle_is_not_reached_early() -> None:
     # within goal_blocked_reach and the way is a detour, but the greedy path gets to the goal
     plan = BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), (0.7, 0.0), np.array([[0.4, 0.0]])))
