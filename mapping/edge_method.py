@@ -160,6 +160,7 @@ class FrameData:
     hfov: float
     floor_range: F64  # (N,) horizontal range [m] to where each edge meets the floor, NaN unknown
     periodic: NDArray[np.bool_] | None = None  # (N,) edges inside a periodic pattern
+    sides: F64 | None = None  # (N, 2, 3) colours left and right of each edge
 
 
 @dataclass
@@ -333,7 +334,7 @@ class EdgeMethod:
         off = camera_offset(view.mount, view.pan, view.tilt)
         return FrameData(
             len(self.data), odo, step, turn, odometer, bearings, s_b, edges.gradient, off, intr.hfov, floor,
-            edges.in_pattern(),
+            edges.in_pattern(), edges.sides,
         )  # fmt: skip
 
     def _process(self, fd: FrameData, timings: dict[str, float]) -> None:
@@ -353,7 +354,9 @@ class EdgeMethod:
         yaw = pose[2] + off.yaw
         ang = yaw + fd.bearings
         dirs = np.column_stack([np.cos(ang), np.sin(ang)])
-        ray = RayFrame(idx, origin, dirs, fd.sigma_bearing, fd.gradients, fd.odometer, yaw, fd.hfov, fd.periodic)
+        ray = RayFrame(
+            idx, origin, dirs, fd.sigma_bearing, fd.gradients, fd.odometer, yaw, fd.hfov, fd.periodic, fd.sides
+        )
         inter = intersect(ray, self.history, p.votes)
         patch = stamp(inter, self.grid.resolution, self.grid.origin, p.votes)
         if patch is not None:

@@ -55,6 +55,7 @@ class DetectorParams:
     # boundary at camera height), but their checker lines then make ghosts and periodic flags on
     # the corners, and over office, cluttered and arena it added false features, no found ones.
     split_lines: bool = False
+    side_band: int = 3  # [px] columns averaged for each side colour (`Edges.sides`)
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,6 +68,7 @@ class Edges:
     gradient: F64  # (N, 3) signed RGB gradient (right minus left) [grey levels per column]
     ambiguous: NDArray[np.bool_]  # (N,) inside a run of alike edges (repetitive texture)
     periodic: NDArray[np.bool_] | None = None  # (N,) inside a periodic pattern (see `periodic`)
+    sides: F64 | None = None  # (N, 2, 3) mean RGB left and right of the edge on the central lines
 
     def __len__(self) -> int:
         return len(self.u)
@@ -76,7 +78,10 @@ class Edges:
 
     def unambiguous(self) -> Edges:
         k = ~self.ambiguous
-        return Edges(self.u[k], self.v, self.strength[k], self.gradient[k], self.ambiguous[k], self.in_pattern()[k])
+        sides = None if self.sides is None else self.sides[k]
+        return Edges(
+            self.u[k], self.v, self.strength[k], self.gradient[k], self.ambiguous[k], self.in_pattern()[k], sides
+        )
 
 
 def colour_weight(ga: F64, gb: F64, floor: float = 4.0, rel: float = 0.25) -> F64:
@@ -88,6 +93,16 @@ def colour_weight(ga: F64, gb: F64, floor: float = 4.0, rel: float = 0.25) -> F6
     d2 = np.sum((ga - gb) ** 2, axis=-1)
     s2 = floor * floor + rel * rel * 0.5 * (np.sum(ga * ga, axis=-1) + np.sum(gb * gb, axis=-1))
     return np.exp(-0.5 * d2 / s2)
+
+
+def side_weight(sa: F64, sb: F64, floor: float = 5.0, rel: float = 0.06) -> F64:
+    """Consistency weight of edge pairs from their side colours (..., 2, 3) (left, right), 0..1:
+    the better of the two sides, each w = exp(-d^2 / 2) for the colour difference d relative to a
+    noise floor plus a fraction of the colour's size.
+    """
+    d2 = np.sum((sa - sb) ** 2, axis=-1)
+    s2 = floor * floor + rel * rel * 0.5 * (np.sum(sa * sa, axis=-1) + np.sum(sb * sb, axis=-1))
+    return np.asarray(np.exp(-0.5 * d2 / s2).max(axis=-1), dtype=np.float64)
 
 
 def _mask(h: int) -> F64:
@@ -170,7 +185,25 @@ def detect_vertical_edges(image: NDArray[np.uint8], params: DetectorParams, cent
     )
     if not params.periodic_votes:
         amb |= per
-    return Edges(u=u, v=float(vc), strength=mag[idx].astype(np.float64), gradient=grad, ambiguous=amb, periodic=per)
+    return Edges(
+        u=u, v=float(vc), strength=mag[idx].astype(np.float64), gradient=grad, ambiguous=amb, periodic=per,
+        sides=side_colours(strip.mean(axis=0), u, hw + 1, params.side_band),
+    )  # fmt: skip
+
+
+def side_colours(row: NDArray[np.float32], u: F64, gap: int, band: int) -> F64:
+    """Mean colour (N, 2, 3) of `band` columns left and right of each edge column u, `gap` px clear
+    of it (the derivative mask's reach), from a (W, 3) row; clipped at the image border."""
+    w = row.shape[0]
+    c = np.cumsum(np.vstack([np.zeros((1, row.shape[1])), row.astype(np.float64)]), axis=0)
+    uc = np.rint(np.asarray(u, np.float64)).astype(np.intp)
+    l1 = np.clip(uc - gap + 1, 1, w)
+    l0 = np.clip(l1 - band, 0, w - 1)
+    r0 = np.clip(uc + gap, 0, w - 1)
+    r1 = np.clip(r0 + band, 1, w)
+    left = (c[l1] - c[l0]) / np.maximum(l1 - l0, 1)[:, None]
+    right = (c[r1] - c[r0]) / np.maximum(r1 - r0, 1)[:, None]
+    return np.stack([left, right], axis=1)
 
 
 def periodic(

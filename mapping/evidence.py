@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from mapping.edges import colour_weight
+from mapping.edges import colour_weight, side_weight
 from mapping.types import OccupancyGrid
 
 F64 = NDArray[np.float64]
@@ -46,6 +46,19 @@ class VoteParams:
     colour_floor: float = 4.0  # [grey levels per column]
     colour_rel: float = 0.25
     min_colour_weight: float = 0.1  # cheaper than any other matching criterion (paper, sec. 6)
+    # Departure (addition): side colours. The paper weighs by the gradient only, which changes
+    # whenever the background behind an object's silhouette changes as the robot moves (the edge
+    # then stops voting with its earlier views). Edges also keep the colours either side; a pair
+    # whose colours agree on one side (the object side) is weighted `side_factor` x that side's
+    # consistency, if that beats the gradient's weight. With true poses this found more edges
+    # (replayed robotd eval runs, office/cluttered/arena seeds 0-4, 131 placeable edges: 58 -> 63
+    # found, 21 -> 22 false at side_factor 0.6), but through odometry and positioning the gain was
+    # within the run-to-run noise (56 -> 61 found, 25 -> 27 false; office false 1 -> 4: pillar and
+    # door-jamb corners placed 50-80 mm off), so it is off by default.
+    side_colour: bool = False
+    side_floor: float = 5.0  # [grey levels]
+    side_rel: float = 0.06
+    side_factor: float = 0.6
     # Departures (cost and conditioning; the paper votes every intersection): pairs of nearly
     # parallel rays localise nothing and would smear votes along the ray, so they are skipped
     # below `min_angle`, and a vote area is cut at `max_extent` half-length.
@@ -82,6 +95,7 @@ class RayFrame:
     yaw: float = 0.0  # optical axis direction [rad]
     hfov: float = 2 * math.pi  # horizontal field of view [rad] (default: sees all around)
     periodic: NDArray[np.bool_] | None = None  # (N,) edges inside a periodic pattern
+    sides: F64 | None = None  # (N, 2, 3) colours left and right of the edges
 
     def __len__(self) -> int:
         return len(self.direction)
@@ -91,7 +105,7 @@ class RayFrame:
         k = np.zeros(len(self), dtype=bool) if self.periodic is None else self.periodic
         return RayFrame(
             self.index, self.origin, self.direction[k], self.sigma_bearing[k], self.gradient[k],
-            self.odometer, self.yaw, self.hfov, k[k],
+            self.odometer, self.yaw, self.hfov, k[k], None if self.sides is None else self.sides[k],
         )  # fmt: skip
 
     def angles(self) -> F64:
@@ -119,6 +133,14 @@ def bearing_sigma(u: F64, u0: float, k: float, sigma_px: float) -> F64:
     return sigma_px * k / (k * k + du * du)
 
 
+def pair_weight(ga: F64, gb: F64, sa: F64 | None, sb: F64 | None, p: VoteParams) -> F64:
+    """Colour consistency of edge pairs: gradients (..., 3), side colours (..., 2, 3) or None."""
+    w = colour_weight(ga, gb, p.colour_floor, p.colour_rel)
+    if not p.side_colour or sa is None or sb is None:
+        return w
+    return np.maximum(w, p.side_factor * side_weight(sa, sb, p.side_floor, p.side_rel))
+
+
 def _cross(a: F64, b: F64) -> F64:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
@@ -130,13 +152,15 @@ def views(
     p: VoteParams,
     extra: list[NDArray[np.bool_]] | None = None,
     other_colour: float | None = None,
+    sides: F64 | None = None,
 ) -> tuple[F64, NDArray[np.intp]]:
     """For points (M, 2) of edges with RGB `gradient` (M, 3): in how many `frames` each is in view,
     and how many of those have a ray within `support_gate` sigmas of its bearing (1 for a ray of
     consistent colour, `support_other_colour` for one of another colour).
 
     `extra`, one mask per frame, further limits which points a frame may count; `other_colour`
-    overrides `support_other_colour` (0: count only edges of consistent colour).
+    overrides `support_other_colour` (0: count only edges of consistent colour); `sides` (M, 2, 3)
+    the points' side colours (see `pair_weight`).
     """
     other = p.support_other_colour if other_colour is None else other_colour
     m = len(points)
@@ -163,7 +187,8 @@ def views(
             diff = np.abs(np.angle(np.exp(1j * (ang - ga[j]))))
             sig = np.sqrt(g.sigma_bearing[j] ** 2 + p.support_floor**2 + (p.sigma_xy / np.maximum(rng, 0.1)) ** 2)
             near = diff / sig <= p.support_gate
-            alike = colour_weight(gradient, g.gradient[j], p.colour_floor, p.colour_rel) >= p.min_colour_weight
+            gs = None if g.sides is None else g.sides[j]
+            alike = pair_weight(gradient, g.gradient[j], sides, gs, p) >= p.min_colour_weight
             best = np.maximum(best, np.where(near, np.where(alike, 1.0, other), 0.0))
         hits += np.where(inview, best, 0.0)
     return hits, n_in
@@ -176,6 +201,7 @@ def support(
     partner: NDArray[np.intp],
     cams: tuple[F64, F64],
     p: VoteParams,
+    sides: F64 | None = None,
 ) -> tuple[F64, NDArray[np.intp]]:
     """Multi-view support of intersections (M, 2) whose edge has RGB `gradient` (M, 3).
 
@@ -196,7 +222,7 @@ def support(
         u_g /= np.maximum(np.linalg.norm(u_g, axis=1, keepdims=True), 1e-9)
         apart = (np.sum(u_g * u_cur, axis=1) < cos_max) & (np.sum(u_g * u_par, axis=1) < cos_max)
         masks.append(apart & (partner != g.index))
-    hits, n_in = views(points, gradient, frames, p, masks)
+    hits, n_in = views(points, gradient, frames, p, masks, sides=sides)
     return (hits + 0.5) / (n_in + 1.0), n_in
 
 
@@ -211,7 +237,9 @@ def intersect(cur: RayFrame, past: list[RayFrame], p: VoteParams) -> Intersectio
         db = f.direction[None, :, :]  # (1, M, 2)
         sin_a = _cross(da, db)  # (N, M)
         ok = np.abs(sin_a) >= sin_min
-        w = colour_weight(cur.gradient[:, None, :], f.gradient[None, :, :], p.colour_floor, p.colour_rel)
+        sa = None if cur.sides is None else cur.sides[:, None]
+        sb = None if f.sides is None else f.sides[None]
+        w = pair_weight(cur.gradient[:, None, :], f.gradient[None, :, :], sa, sb, p)
         ok &= w >= p.min_colour_weight
         ia, ib = np.nonzero(ok)
         if len(ia) == 0:
@@ -249,7 +277,8 @@ def intersect(cur: RayFrame, past: list[RayFrame], p: VoteParams) -> Intersectio
     if p.support:
         origins = {f.index: f.origin for f in past}
         par = np.array([origins[int(i)] for i in frame]) if len(frame) else np.zeros((0, 2))
-        frac, _ = support(pt, cur.gradient[ray], past, frame, (cur.origin, par), p)
+        cs = None if cur.sides is None else cur.sides[ray]
+        frac, _ = support(pt, cur.gradient[ray], past, frame, (cur.origin, par), p, cs)
         ok = frac >= p.min_support
         pt, info, wt, ray, frame = pt[ok], info[ok], (wt * frac)[ok], ray[ok], frame[ok]
     return Intersections(pt, _inv2(info), wt, ray, frame)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
 import numpy as np
+import pytest
 
-from mapping.edges import colour_weight
+from mapping.edges import DetectorParams, colour_weight, detect_vertical_edges
 from mapping.evidence import (
     EvidenceGrid,
     Patch,
@@ -16,6 +18,7 @@ from mapping.evidence import (
     bearing_sigma,
     eig2,
     intersect,
+    pair_weight,
     stamp,
 )
 
@@ -175,3 +178,36 @@ def test_multi_view_support_suppresses_ghosts_of_alike_edges() -> None:
     assert off0 > 4 * on0  # without the check, most evidence is on ghosts
     assert off1 < 0.25 * off0 and n1 < 0.5 * n0  # the check drops most ghost votes
     assert on1 > 0.8 * on0  # and the true points keep nearly all of theirs
+
+
+def test_side_colours_keep_an_edge_voting_when_its_background_changes() -> None:
+    # an object (right side, RGB 60,64,78) first against a light wall, later against a dark box
+    obj = np.array([60.0, 64.0, 78.0])
+    s0 = np.array([[[120.0, 124.0, 114.0], obj]])
+    s1 = np.array([[[20.0, 20.0, 20.0], obj]])
+    g0, g1 = s0[:, 1] - s0[:, 0], s1[:, 1] - s1[:, 0]
+    assert colour_weight(g0, g1, 4.0, 0.25)[0] < 0.01  # the gradient flips: no vote (paper)
+    on = VoteParams(support=False, side_colour=True)
+    assert pair_weight(g0, g1, s0, s1, on)[0] == pytest.approx(on.side_factor, abs=1e-9)
+    assert pair_weight(g0, g1, s0, s1, VoteParams(side_colour=False))[0] < 0.01
+    # nothing alike on either side: still no vote
+    s2 = np.array([[[20.0, 20.0, 20.0], [200.0, 180.0, 40.0]]])
+    assert pair_weight(g0, s2[:, 1] - s2[:, 0], s0, s2, on)[0] < 0.01
+    a = _frame(1, (0.0, 0.0), [[3.0, 0.0]], g1, 0.1)
+    b = _frame(0, (0.5, -1.0), [[3.0, 0.0]], g0)
+    assert len(intersect(a, [b], on)) == 0  # frames without side colours: gradient only
+    a = dataclasses.replace(a, sides=s1)
+    b = dataclasses.replace(b, sides=s0)
+    hit = intersect(a, [b], on)
+    assert len(hit) == 1 and hit.weight[0] == pytest.approx(on.side_factor, abs=1e-6)
+    assert len(intersect(a, [b], VoteParams(support=False))) == 0
+
+
+def test_detector_reports_the_colours_either_side() -> None:
+    img = np.zeros((60, 100, 3), np.uint8)
+    img[:, :50] = (30, 60, 90)  # BGR
+    img[:, 50:] = (200, 150, 100)
+    e = detect_vertical_edges(img, DetectorParams(), 30.0)
+    assert len(e) == 1 and e.sides is not None
+    np.testing.assert_allclose(e.sides[0], [[90, 60, 30], [100, 150, 200]], atol=1e-6)  # RGB
+    assert e.unambiguous().sides is not None
