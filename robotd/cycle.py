@@ -39,6 +39,8 @@ SONAR_OBSTACLE_RANGE = 0.8  # [m] forward sonar echoes nearer than this are obst
 SONAR_OBSTACLE_HALF_ANGLE = math.radians(35)
 FEATURE_OBSTACLE_CONFIDENCE = 0.5  # edge features (vertical edges = object corners) this sure are obstacles
 BLOCK_SPACING = 0.05  # [m] between the points of the barrier a blocked move leaves behind
+BLOCK_HALF_ANGLE = math.radians(20)  # robotd.motion.follow turns on the spot beyond this bearing
+BARRIER_CYCLES = 10
 FRONTIER_GIVE_UP = 3  # LOOKs taken within FRONTIER_REACH of a frontier point before it is given up
 FRONTIER_REACH = 0.6  # [m] (it lies behind something the robot cannot pass or see past)
 GOAL_SNAP = 1.0  # [m] a goal post sighted this near a commanded goal is that goal
@@ -101,6 +103,7 @@ class Cycle:
         self.coverage = FloorCoverage()  # the floor the camera has seen: frontier = exploration points
         self.frontier = np.zeros((0, 2))
         self.looked_from = np.zeros((0, 2))  # robot positions of the LOOKs so far
+        self.barriers: list[tuple[int, np.ndarray]] = []  # (cycle, points) of blocked moves
         self.latest: dict[str, MapUpdate] = {}
         self.latest_plan: Plan | None = None
         self.cycles = 0
@@ -217,27 +220,35 @@ class Cycle:
             self.obstacles = _dedup(np.vstack([self.obstacles, np.array(pts)]), 0.05)
 
     def _blocked_obstacles(self) -> None:
-        """The sonar stopped the last move: what blocked it becomes a barrier for the planner.
+        """The sonar stopped the last move: what blocked it becomes a barrier for the next plans.
 
         One echo is a point the planner could aim just past (its clearance is the robot radius,
-        less than the stop distance the veto keeps), so the barrier spans the whole corridor the
-        robot sweeps, at the nearest echo in it, across the heading.
+        less than the stop distance the veto keeps), so the barrier spans the bearings within
+        BLOCK_HALF_ANGLE of the heading (beyond them the robot turns on the spot before it drives,
+        and the veto looks again), at the nearest echo in the swept corridor. A 25 deg sonar beam
+        places its echo only roughly, so a barrier lasts BARRIER_CYCLES cycles, not for good: the
+        robot may try the same gap later from a better angle.
         """
         base = self.devices.base
         st = base.last_state
         if st is None or not self.control.state.move_blocked:
             return
-        half = self.cfg.robot.radius + CORRIDOR_MARGIN
-        hits = corridor_echoes(st.sonar, base.sonar_poses, half)
+        hits = corridor_echoes(st.sonar, base.sonar_poses, self.cfg.robot.radius + CORRIDOR_MARGIN)
         if not hits:
             return
-        near = min(hits, key=lambda h: h.x)
+        ahead = min(h.x for h in hits)
+        half = ahead * math.tan(BLOCK_HALF_ANGLE)
         n = int(2 * half / BLOCK_SPACING) + 1
         c, s = math.cos(st.heading), math.sin(st.heading)
         lat = np.linspace(-half, half, n)
-        pts = np.column_stack([st.x + c * near.x - s * lat, st.y + s * near.x + c * lat])
-        self.obstacles = _dedup(np.vstack([self.obstacles, pts]), 0.05)
-        self.event("blocked_barrier", {"ahead": round(near.x, 3), "points": n})
+        pts = np.column_stack([st.x + c * ahead - s * lat, st.y + s * ahead + c * lat])
+        self.barriers.append((self.cycles, pts))
+        self.event("blocked_barrier", {"ahead": round(ahead, 3), "points": n})
+
+    def _obstacles_now(self) -> np.ndarray:
+        """Accumulated obstacle points plus the barriers of recently blocked moves."""
+        self.barriers = [(k, p) for k, p in self.barriers if self.cycles - k < BARRIER_CYCLES]
+        return np.vstack([self.obstacles, *[p for _, p in self.barriers]])
 
     def set_goal(self, x: float, y: float) -> None:
         """A commanded goal (cmd/goal, odometry frame)."""
@@ -298,7 +309,7 @@ class Cycle:
             pose=pose,
             mode="auto" if mode == "auto" else "explore",
             goal=self.goal,
-            obstacle_points=self.obstacles,
+            obstacle_points=self._obstacles_now(),
             exploration_points=np.vstack([self.exploration, self.frontier]),
             navpoly=nav,
             grid=grid,
