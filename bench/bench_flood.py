@@ -13,11 +13,9 @@ Run: python bench/bench_flood.py [--rate 10000] [--seconds 15] [--rounds 5]
 from __future__ import annotations
 
 import argparse
-import contextlib
 import itertools
 import json
 import os
-import queue
 import socket
 import subprocess
 import sys
@@ -30,6 +28,8 @@ from typing import Any
 
 import numpy as np
 import zenoh
+
+from robotd.childproc import ChildProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_P99_SHIFT_MS = 5.0
@@ -60,56 +60,15 @@ def _matching(pub: Any) -> bool:
     return bool(pub.matching_status.matching)
 
 
-def _nice(n: int) -> None:
-    with contextlib.suppress(OSError):
-        os.nice(n)
-
-
-class Proc:
+class Proc(ChildProcess):
     def __init__(self, args: list[str], nice: int = 0) -> None:
-        env = {**os.environ, "PYTHONPATH": str(ROOT)}
-        self.p = subprocess.Popen(
-            args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, env=env,
-            preexec_fn=(lambda: _nice(nice)) if nice else None,
-        )  # fmt: skip
-        self.lines: queue.Queue[str] = queue.Queue()
-        self.all: list[str] = []
-        self._t = threading.Thread(target=self._pump, daemon=True)
-        self._t.start()
-
-    def _pump(self) -> None:
-        assert self.p.stdout is not None
-        for line in self.p.stdout:
-            self.all.append(line)
-            self.lines.put(line)
+        super().__init__(args, {"PYTHONPATH": str(ROOT)}, cwd=ROOT, nice=nice)
 
     def expect(self, key: str, timeout: float = 20.0) -> dict[str, Any]:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            try:
-                line = self.lines.get(timeout=max(0.01, end - time.monotonic()))
-            except queue.Empty:
-                break
-            try:
-                obj = json.loads(line)
-            except ValueError:
-                continue
-            if isinstance(obj, dict) and key in obj:
-                return obj
-        raise RuntimeError(f"no {key!r} line; got:\n{''.join(self.all[-20:])}")
+        return self.expect_json(lambda o: key in o, timeout)
 
     def stop(self) -> int:
-        if self.p.poll() is None:
-            self.p.terminate()
-        try:
-            return self.p.wait(10)
-        finally:
-            if self.p.poll() is None:
-                self.p.kill()
-                self.p.wait()
-            self._t.join(2)
-            if self.p.stdout is not None:
-                self.p.stdout.close()
+        return self.terminate(10.0)
 
 
 @dataclass

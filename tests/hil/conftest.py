@@ -2,14 +2,7 @@
 
 from __future__ import annotations
 
-import json
-import os
-import queue
-import signal
-import subprocess
 import sys
-import threading
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,56 +10,16 @@ from typing import Any
 
 import pytest
 
+from robotd.childproc import ChildProcess
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
-class Proc:
-    """A child process whose stdout lines are collected by a thread."""
+class Proc(ChildProcess):
+    """A child process started in the repository root."""
 
     def __init__(self, args: list[str], env: dict[str, str] | None = None) -> None:
-        self.args = args
-        self.p = subprocess.Popen(
-            args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
-            env={**os.environ, **(env or {})},
-        )  # fmt: skip
-        self.lines: queue.Queue[str] = queue.Queue()
-        self.all: list[str] = []
-        self._t = threading.Thread(target=self._pump, daemon=True)
-        self._t.start()
-
-    def _pump(self) -> None:
-        assert self.p.stdout is not None
-        for line in self.p.stdout:
-            self.all.append(line)
-            self.lines.put(line)
-
-    def expect_json(self, pred: Any, timeout: float = 15.0) -> dict[str, Any]:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            try:
-                line = self.lines.get(timeout=max(0.01, end - time.monotonic()))
-            except queue.Empty:
-                break
-            try:
-                obj = json.loads(line)
-            except ValueError:
-                continue
-            if isinstance(obj, dict) and pred(obj):
-                return obj
-        raise AssertionError(f"no matching line from {self.args[:4]} in {timeout} s; got:\n{''.join(self.all[-30:])}")
-
-    def terminate(self, timeout: float = 5.0) -> int:
-        if self.p.poll() is None:
-            self.p.send_signal(signal.SIGTERM)
-        try:
-            return self.p.wait(timeout)
-        finally:
-            if self.p.poll() is None:
-                self.p.kill()
-                self.p.wait()
-            self._t.join(timeout=2)
-            if self.p.stdout is not None:
-                self.p.stdout.close()
+        super().__init__(args, env, cwd=ROOT)
 
 
 @dataclass
