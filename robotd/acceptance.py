@@ -194,6 +194,7 @@ async def run_explore(world: str, method: str, seed: int, *, budget_cycles: int,
         ctl.set_mode("explore", reason="acceptance")
         while cycle.cycles < budget_cycles and not task.done() and ctl.state.mode == "explore":
             await asyncio.sleep(0.1)
+        reason = "budget" if cycle.cycles >= budget_cycles else f"mode {ctl.state.mode}"
         body = daemon.devices.sim.body if daemon.devices.sim is not None else None
         collisions = body.collisions if body is not None else -1
         cycles = cycle.cycles
@@ -203,7 +204,7 @@ async def run_explore(world: str, method: str, seed: int, *, budget_cycles: int,
     n_reach = int(np.count_nonzero(reach))
     cover = int(np.count_nonzero(seen & reach)) / max(1, n_reach)
     return {"world": world, "method": method, "seed": seed, "coverage": round(cover, 3), "collisions": collisions,
-            "cycles": cycles, "wall_time": round(time.monotonic() - t0, 1)}  # fmt: skip
+            "cycles": cycles, "wall_time": round(time.monotonic() - t0, 1), "reason": reason}  # fmt: skip
 
 
 def table(results: list[RunResult]) -> str:
@@ -221,21 +222,36 @@ def table(results: list[RunResult]) -> str:
     return "\n".join(out)
 
 
-def run_in_process(world: str, method: str, seed: int, budget: int, time_scale: float) -> RunResult:
+def _child(world: str, method: str, seed: int, budget: int, time_scale: float,
+           explore: bool) -> tuple[dict[str, Any] | None, str]:  # fmt: skip
     """One run in its own Python process (`--one`): a run's threads, ptys and GIL are its own, and
-    `--jobs` runs several at once."""
+    `--jobs` runs several at once. Its JSON result, or None and why."""
     import json
     import subprocess
     import sys
 
     cmd = [sys.executable, "-m", "robotd.acceptance", "--one", f"{world},{method},{seed}", "--budget", str(budget),
-           "--time-scale", str(time_scale)]  # fmt: skip
+           "--time-scale", str(time_scale), *(["--explore"] if explore else [])]  # fmt: skip
     out = subprocess.run(cmd, capture_output=True, text=True, check=False)
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
     if out.returncode != 0 or not lines:
-        tail = (out.stderr or out.stdout).strip().splitlines()[-3:]
-        return RunResult(world, method, seed, False, math.nan, 0, 0, 0.0, 0.0, "crashed: " + " | ".join(tail))
-    return RunResult(**json.loads(lines[-1]))
+        return None, "crashed: " + " | ".join((out.stderr or out.stdout).strip().splitlines()[-3:])
+    return json.loads(lines[-1]), ""
+
+
+def run_in_process(world: str, method: str, seed: int, budget: int, time_scale: float) -> RunResult:
+    doc, why = _child(world, method, seed, budget, time_scale, False)
+    if doc is None:
+        return RunResult(world, method, seed, False, math.nan, 0, 0, 0.0, 0.0, why)
+    return RunResult(**doc)
+
+
+def explore_in_process(world: str, method: str, seed: int, budget: int, time_scale: float) -> dict[str, Any]:
+    doc, why = _child(world, method, seed, budget, time_scale, True)
+    if doc is None:
+        return {"world": world, "method": method, "seed": seed, "coverage": math.nan, "collisions": -1, "cycles": 0,
+                "wall_time": 0.0, "reason": why}  # fmt: skip
+    return doc
 
 
 def run_all(worlds: list[str], methods: list[str], runs: int, budget: int, time_scale: float,
@@ -254,6 +270,40 @@ def run_all(worlds: list[str], methods: list[str], runs: int, budget: int, time_
                   f"({r.reason}) {r.events}", flush=True)  # fmt: skip
             results.append(r)
     return results
+
+
+def explore_all(worlds: list[str], methods: list[str], runs: int, budget: int, time_scale: float,
+                jobs: int = 1) -> list[dict[str, Any]]:  # fmt: skip
+    from concurrent.futures import ThreadPoolExecutor
+
+    todo = [(w, m, seed) for w in worlds for m in methods for seed in range(runs)]
+    results = []
+    with ThreadPoolExecutor(max(1, jobs)) as pool:
+        futures = [pool.submit(explore_in_process, w, m, seed, budget, time_scale) for w, m, seed in todo]
+        for f in futures:
+            r = f.result()
+            print(f"{r['world']:<10} {r['method']:<10} seed {r['seed']}: coverage {r['coverage']:.3f}, "
+                  f"{r['collisions']} collisions, {r['cycles']} cycles, {r['wall_time']:.0f} s {r.get('reason', '')}",
+                  flush=True)  # fmt: skip
+            results.append(r)
+    return results
+
+
+def explore_table(results: list[dict[str, Any]], goal: float = 0.8) -> str:
+    rows: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in results:
+        rows.setdefault((r["world"], r["method"]), []).append(r)
+    out = [f"{'world':<10} {'method':<10} {'>=' + str(goal):>8} {'mean':>6} {'min':>6} {'collide':>8} {'cycles':>7} "
+           f"{'wall s':>7}"]  # fmt: skip
+    for (world, method), rs in rows.items():
+        cov = [r["coverage"] for r in rs]
+        ok = sum(c >= goal and r["collisions"] == 0 for c, r in zip(cov, rs, strict=True))
+        out.append(
+            f"{world:<10} {method:<10} {f'{ok}/{len(rs)}':>8} {sum(cov) / len(cov):>6.3f} {min(cov):>6.3f} "
+            f"{sum(max(0, r['collisions']) for r in rs):>8} {sum(r['cycles'] for r in rs) / len(rs):>7.1f} "
+            f"{sum(r['wall_time'] for r in rs) / len(rs):>7.1f}"
+        )
+    return "\n".join(out)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -280,29 +330,20 @@ def main(argv: list[str] | None = None) -> int:
 
         world, method, seed = args.one.split(",")
         with tempfile.TemporaryDirectory(prefix="robotd-acceptance-") as tmp:
-            one = asyncio.run(run_once(world, method, int(seed), budget_cycles=args.budget,
-                                       time_scale=args.time_scale, state_dir=Path(tmp)))  # fmt: skip
-        print(json.dumps(dataclasses.asdict(one)), flush=True)
+            if args.explore:
+                doc = asyncio.run(run_explore(world, method, int(seed), budget_cycles=args.budget,
+                                              time_scale=args.time_scale, state_dir=Path(tmp)))  # fmt: skip
+            else:
+                run = run_once(world, method, int(seed), budget_cycles=args.budget, time_scale=args.time_scale,
+                               state_dir=Path(tmp))  # fmt: skip
+                doc = dataclasses.asdict(asyncio.run(run))
+        print(json.dumps(doc), flush=True)
         return 0
+    worlds, methods = args.worlds.split(","), args.methods.split(",")
     if args.explore:
-        with tempfile.TemporaryDirectory(prefix="robotd-explore-") as tmp:
-            for world in args.worlds.split(","):
-                for method in args.methods.split(","):
-                    for seed in range(args.runs):
-                        r = asyncio.run(
-                            run_explore(
-                                world,
-                                method,
-                                seed,
-                                budget_cycles=args.budget,
-                                time_scale=args.time_scale,
-                                state_dir=Path(tmp) / f"{world}-{seed}",
-                            )
-                        )
-                        print(r, flush=True)
+        print(explore_table(explore_all(worlds, methods, args.runs, args.budget, args.time_scale, args.jobs)))
         return 0
-    results = run_all(args.worlds.split(","), args.methods.split(","), args.runs, args.budget, args.time_scale,
-                      args.jobs)  # fmt: skip
+    results = run_all(worlds, methods, args.runs, args.budget, args.time_scale, args.jobs)
     print(table(results))
     return 0
 
