@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from mapping.camera import CameraMount, CameraPose, Intrinsics, camera_pose
+from mapping.camera import CameraMount, CameraPose, Intrinsics, camera_pose, pixel_rays
 from mapping.navpoly import (
     LocalPolygon,
     NavPolyParams,
@@ -98,6 +98,29 @@ def drop_tilt(mount: CameraMount, tilt: float, drop: float) -> float:
     return 0.5 * (lo + hi)
 
 
+def blind_distances(
+    mount: CameraMount, intrinsics: Intrinsics, tilt: float, heights: Sequence[float], stereo: StereoParams
+) -> F64:
+    """Nearest horizontal distance [m] from the PTU axis at which a scan sees each height.
+
+    The lowest image row a feature may come from (the marginal rows excluded) of the first frame
+    of a pair, at `tilt`; heights above the camera are seen from the axis on (0).
+    """
+    intr = reduced_intrinsics(intrinsics, stereo.reduce)
+    cam = camera_pose(0.0, 0.0, 0.0, mount, 0.0, tilt)
+    v = intr.height - 1 - (stereo.margin_px + stereo.window // 2)
+    ray = pixel_rays(np.array([[intr.cx, float(v)]]), cam, intr)[0]
+    x0, z0 = float(cam.position[0]), float(cam.position[2])
+    out = []
+    for h in heights:
+        if h >= z0 or ray[2] >= 0:  # seen from the axis on; or never seen (no clamp, conservative)
+            out.append(0.0)
+            continue
+        t = (h - z0) / ray[2]
+        out.append(max(0.0, x0 + t * float(np.hypot(ray[0], ray[1]))))
+    return np.array(out)
+
+
 def _wrap(a: F64) -> F64:
     return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
@@ -139,7 +162,9 @@ class BoticelliMethod:
         self.pans = np.linspace(-p.pan_limit, p.pan_limit, p.n_pans) if p.n_pans > 1 else np.zeros(1)
         self.step = float(self.pans[1] - self.pans[0]) if p.n_pans > 1 else 2 * math.pi
         self.tilt2 = drop_tilt(mount, p.tilt, p.drop)
+        self.blind = blind_distances(mount, intrinsics, p.tilt, p.navpoly.heights, p.stereo)
         self.last: BoticelliScan | None = None
+        self._reverse = False  # direction of the next scan
 
     @property
     def seen_twice(self) -> bool:
@@ -147,8 +172,10 @@ class BoticelliMethod:
         return self.step <= self.intrinsics.hfov / 2 + 1e-9
 
     def look_request(self) -> list[HeadPose]:
+        """The pairs of the next scan. Scans alternate direction (the PTU starts where the last one
+        ended instead of slewing 317 degrees back); THINK pairs views by pan, not by order."""
         out: list[HeadPose] = []
-        for pan in self.pans:
+        for pan in self.pans[::-1] if self._reverse else self.pans:
             out += [HeadPose(float(pan), self.params.tilt), HeadPose(float(pan), self.tilt2)]
         return out
 
@@ -229,7 +256,8 @@ class BoticelliMethod:
         free_h = self.free_ranges(occ, angles) if occ is not None else np.zeros((1, len(angles)))
         ptu_xy = (self.mount.x, self.mount.y)
         reach = self.reach(frame, points, angles)
-        local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach)
+        blind = self.blind
+        local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind)
         navpoly = nav_polygon(look.pose, local, p.navpoly)
         t3 = time.perf_counter()
         timings = {"stereo": t1 - t0, "aln": t2 - t1, "navpoly": t3 - t2}
@@ -244,25 +272,27 @@ class BoticelliMethod:
                     for h in p.navpoly.heights
                 ]
             )
-            scan.grid_local = local_polygon(angles, gfree, ptu_xy, self.robot_radius, p.navpoly, reach)
+            scan.grid_local = local_polygon(angles, gfree, ptu_xy, self.robot_radius, p.navpoly, reach, blind)
             timings["grid"] = time.perf_counter() - tg
             metrics["grid_bytes"] = grid.nbytes
         self.last = scan
+        self._reverse = not self._reverse
         depth_points = [
             DepthPoint(float(q[0]), float(q[1]), float(q[2]), float(e)) for q, e in zip(points, evidence, strict=True)
         ]
         return MapUpdate(depth_points=depth_points, navpoly=navpoly, metrics=metrics, timings=timings)
 
     def reach(self, frame: ScanFrame, points: F64, angles: F64) -> F64 | None:
-        """How far the scan's rays went near each direction (horizontal, from the PTU axis) [m], or
-        None when `navpoly.reach_window` is 0 (off)."""
+        """How far the scan's rays went near each direction (horizontal, from the PTU axis) [m]
+        (`ray_reach`), or None when `navpoly.reach_window` is 0 (off: no information = free)."""
         if self.params.navpoly.reach_window <= 0:
             return None
         if not len(points):
             return np.zeros(len(angles))
         phr = frame.to_phr(points)
         dist = np.sqrt(np.maximum(phr[:, 2] ** 2 - phr[:, 1] ** 2, 0.0))
-        return ray_reach(angles, phr[:, 0], dist, self.params.navpoly.reach_window)
+        nav = self.params.navpoly
+        return ray_reach(angles, phr[:, 0], dist, nav.reach_window, nav.reach_lateral)
 
     def free_ranges(self, occ: OccupancyFunction, angles: F64) -> F64:
         """Horizontal free distance (H, A) [m] from the PTU axis per polygon height and direction."""

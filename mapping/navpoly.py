@@ -10,6 +10,20 @@ on it exploration points, both at evenly spaced angles.
 Star-shaped polygons around one centre intersect by taking the smaller distance per angle. The
 shrink is done exactly for straight-line motion from the robot centre: a direction is cut where
 the robot disc, swept along it, first touches a boundary point of the intersected polygon.
+
+Departures, for safety where the scene has little texture (the paper's occupancy is 0, i.e.
+navigable, wherever there is no information, and its test area was walled with camouflage cloth):
+- Evidence reach: a direction is known free only as far as some ray of the scan went (the
+  farthest depth point within `reach_window` of it). Beyond, it is unknown: the polygon stops a
+  robot radius short of the reach and no exploration point is put there. A reach beyond
+  `evidence_sweep_min` also bounds the swept disc like an obstacle would; a shorter one (a sector
+  with no depth point at all, or only very near ones) bounds its own direction only, since one
+  such direction would otherwise close half the polygon (the disc touches a point that near in
+  every direction towards it).
+- Blind zone: at each height the camera cannot see nearer than a known distance (`blind`); the
+  fit there is extrapolation, so a free range shorter than that is taken as that distance.
+- Obstacle points are where the obstacles are (the unshrunk free range), not on the shrunk
+  polygon, so a planner keeping its own clearance from them does not count the radius twice.
 """
 
 from __future__ import annotations
@@ -28,19 +42,18 @@ F64 = NDArray[np.float64]
 @dataclass(frozen=True, slots=True)
 class NavPolyParams:
     level: float = 0.2  # occupancy allowed for navigation
-    heights: tuple[float, ...] = (0.3, 0.45, 0.6)  # above the floor [m], see BoticelliMethod
+    heights: tuple[float, ...] = (0.3, 0.4, 0.5, 0.6)  # above the floor [m], see BoticelliMethod
     n_angles: int = 360
     cap: float = 1.0  # [m]
     point_spacing: float = 0.2  # obstacle/exploration point spacing along the cap circle [m]
     on_cap_tol: float = 0.02  # a vertex this close to the cap lies on it [m]
     r_max: float = 6.0  # free ranges are limited to this [m]
-    # Option (off by default, 0): a direction is free only as far as some ray of the scan reached
-    # within this pan window [rad]. Where nothing was seen the fit extrapolates, and with the paper's
-    # "no information = occupancy 0 = navigable" untextured obstacles end up inside the polygon; the
-    # cap removes that, but also every direction whose near obstacle was too close to texture, and
-    # one such direction blocks half the polygon (the disc touches it), so it costs most of the area
-    # in the arena (coverage 0.73 -> 0.45 with 10 degrees). Use it in untextured worlds.
-    reach_window: float = 0.0
+    # half-width of the pan window [rad] in which a depth point gives a direction its evidence reach;
+    # 0 turns the evidence reach off (the paper: no information = free)
+    reach_window: float = math.radians(5.0)
+    reach_lateral: float = 0.15  # ... and no farther than where it is this far [m] from the ray
+    evidence_sweep_min: float = 0.5  # a reach at least this [m] bounds the swept disc (see above)
+    obstacle_tol: float = 0.05  # an obstacle point needs its obstacle within the reach plus this [m]
 
 
 def horizontal(r: F64, h: float) -> F64:
@@ -68,13 +81,25 @@ class LocalPolygon:
 
     angles: F64  # (A,) [rad] robot frame
     dist: F64  # (A,) capped, shrunk [m]
-    free: F64  # (A,) intersected free distance before shrinking, from the PTU axis [m]
+    free: F64  # (A,) intersected obstacle-free distance before shrinking, from the PTU axis [m]
+    reach: F64 | None = None  # (A,) evidence reach from the PTU axis [m], None = not used
+    ptu: tuple[float, float] = (0.0, 0.0)  # PTU axis in the robot frame [m]
+    radius: float = 0.0  # robot radius it was shrunk by [m]
+    seen: NDArray[np.bool_] | None = None  # (A,) `free` is an obstacle in view (not a blind-zone clamp)
 
 
-def ray_reach(angles: F64, pans: F64, dist: F64, window: float) -> F64:
-    """Per direction (A,), the farthest horizontal distance (M,) of a ray end at pan within `window`."""
+def ray_reach(angles: F64, pans: F64, dist: F64, window: float, lateral: float = math.inf) -> F64:
+    """Per direction (A,), how far the rays beside it went [m] (horizontal, from the PTU axis).
+
+    A ray end at pan p and horizontal distance D (M,) supports a direction within `window` of p
+    out to D, but not past where the direction is more than `lateral` [m] from the ray's line: an
+    obstacle that gave no depth point can hide between free rays only if it is narrower than the
+    gap between them.
+    """
     d = np.abs((pans[None, :] - angles[:, None] + math.pi) % (2 * math.pi) - math.pi)
-    return np.where(d <= window, dist[None, :], 0.0).max(axis=1, initial=0.0)
+    with np.errstate(divide="ignore"):
+        side = np.where(d > 0, lateral / np.sin(np.minimum(d, math.pi / 2)), np.inf)
+    return np.where(d <= window, np.minimum(dist[None, :], side), 0.0).max(axis=1, initial=0.0)
 
 
 def local_polygon(
@@ -84,34 +109,77 @@ def local_polygon(
     robot_radius: float,
     params: NavPolyParams,
     reach: F64 | None = None,
+    blind: F64 | None = None,
 ) -> LocalPolygon:
     """Intersect per-height free distances (H, A) (horizontal, from the PTU axis), shrink, cap.
 
-    `reach` (A,) limits each direction to where the scan's rays went (see `ray_reach`). The robot
-    stands where it is, so its own disc is free: free distances are at least the radius (an
-    occupancy fit that reaches the robot's body is extrapolating into the camera's blind zone).
+    `reach` (A,) is the evidence reach (see `ray_reach` and the module notes); `blind` (H,) the
+    nearest distance the camera sees at each height. The robot stands where it is, so its own
+    disc is free: free distances are at least the radius (an occupancy fit that reaches the
+    robot's body is extrapolating into the camera's blind zone).
     """
-    free = np.min(free_h, axis=0)
+    fh = np.asarray(free_h, dtype=np.float64)
+    clamped = np.zeros(fh.shape, dtype=bool)
+    if blind is not None:
+        b = np.asarray(blind, dtype=np.float64)[:, None]
+        clamped = fh < b
+        fh = np.maximum(fh, b)
+    k = np.argmin(fh, axis=0)
+    # a range set by a blind-zone clamp is not an obstacle seen there
+    seen = ~clamped[k, np.arange(fh.shape[1])]
+    free = np.clip(fh[k, np.arange(fh.shape[1])], robot_radius, params.r_max)
+    u = np.column_stack([np.cos(pans), np.sin(pans)])
+    ptu = np.array(ptu_xy, dtype=np.float64)
+    boundary = ptu + free[:, None] * u
+    radial = np.full(len(pans), np.inf)
     if reach is not None:
-        free = np.minimum(free, reach)
-    free = np.clip(free, robot_radius, params.r_max)
-    bx = ptu_xy[0] + free * np.cos(pans)
-    by = ptu_xy[1] + free * np.sin(pans)
-    dist = swept_limit(pans, np.column_stack([bx, by]), robot_radius, params.cap)
-    return LocalPolygon(pans, dist, free)
+        reach = np.minimum(np.asarray(reach, dtype=np.float64), params.r_max)
+        sweeps = (reach >= params.evidence_sweep_min) & (reach < free)
+        boundary = np.vstack([boundary, ptu + reach[sweeps, None] * u[sweeps]])
+        # the centre never goes past the reach less the radius (head-on), also where it does not sweep
+        radial = np.maximum(reach - robot_radius, 0.0)
+    dist = np.minimum(swept_limit(pans, boundary, robot_radius, params.cap), radial)
+    return LocalPolygon(pans, dist, free, reach, (float(ptu[0]), float(ptu[1])), robot_radius, seen)
+
+
+def _interp(local: LocalPolygon, values: F64, a: F64) -> F64:
+    """Periodic linear interpolation of per-direction `values` at angles `a`."""
+    order = np.argsort(local.angles)
+    return np.interp(a, local.angles[order], np.asarray(values)[order], period=2 * math.pi)
 
 
 def sample_points(local: LocalPolygon, params: NavPolyParams) -> tuple[F64, F64]:
-    """Obstacle points (inside the cap) and exploration points (on it), robot frame, evenly spaced."""
+    """Obstacle points and exploration points (robot frame) at evenly spaced angles.
+
+    Exploration points lie on the polygon where it reaches the cap. Obstacle points are put where
+    the polygon is inside the cap and an obstacle is within reach of the robot's body there (the
+    unshrunk free range within cap + radius, and no farther than the evidence reach): at the
+    obstacle itself, not on the shrunk polygon. A direction cut short only by missing evidence
+    (unknown) gets neither.
+    """
     n = max(4, math.ceil(2 * math.pi * params.cap / params.point_spacing))
     a = np.linspace(-math.pi, math.pi, n, endpoint=False)
-    # the polygon's distance at those angles (linear between vertices, periodic)
-    order = np.argsort(local.angles)
-    ang, dist = local.angles[order], local.dist[order]
-    d = np.interp(a, ang, dist, period=2 * math.pi)
+    d = _interp(local, local.dist, a)
+    u = np.column_stack([np.cos(a), np.sin(a)])
     on_cap = d >= params.cap - params.on_cap_tol
-    pts = np.column_stack([d * np.cos(a), d * np.sin(a)])
-    return pts[~on_cap], pts[on_cap]
+    expl = d[on_cap, None] * u[on_cap]
+    # the unshrunk range at the sample angle: the smallest of the bracketing vertices (an
+    # interpolated range could fall beyond a narrow obstacle)
+    order = np.argsort(local.angles)
+    ang, free = local.angles[order], local.free[order]
+    i1 = np.searchsorted(ang, a) % len(ang)
+    f = np.minimum(free[i1], free[(i1 - 1) % len(ang)])
+    obst_dir = ~on_cap & (f <= params.cap + local.radius + 1e-9)
+    if local.seen is not None:
+        seen = local.seen[order]
+        obst_dir &= seen[i1] | seen[(i1 - 1) % len(ang)]
+    if local.reach is not None:
+        reach = local.reach[order]
+        r = np.maximum(reach[i1], reach[(i1 - 1) % len(ang)])
+        obst_dir &= f <= r + params.obstacle_tol
+    ptu = np.array(local.ptu)
+    obst = ptu + f[obst_dir, None] * u[obst_dir]
+    return obst, expl
 
 
 def to_odometry(pose: Pose2D, pts: F64) -> F64:
@@ -122,7 +190,7 @@ def to_odometry(pose: Pose2D, pts: F64) -> F64:
 
 
 def nav_polygon(pose: Pose2D, local: LocalPolygon, params: NavPolyParams) -> NavPolygon:
-    """The `NavPolygon` in the odometry frame."""
+    """The `NavPolygon` in the odometry frame (obstacle points at the obstacles, unshrunk)."""
     verts = np.column_stack([local.dist * np.cos(local.angles), local.dist * np.sin(local.angles)])
     obst, expl = sample_points(local, params)
     return NavPolygon(pose, to_odometry(pose, verts), to_odometry(pose, obst), to_odometry(pose, expl))

@@ -88,7 +88,13 @@ class Feature:
 
 @dataclass(frozen=True, slots=True)
 class NavPolygon:
-    """Navigable area around a pose: polygon vertices, obstacle and exploration points [m]."""
+    """Navigable area around a pose: polygon vertices, obstacle and exploration points [m].
+
+    `polygon` is where the robot centre may go (in a straight line from `pose`): already shrunk
+    by the robot radius. `obstacle_points` are the obstacles' true positions (not shrunk): a
+    planner keeps its own clearance from them without counting the radius twice.
+    `exploration_points` lie where the polygon reaches its cap, never where the space is unknown.
+    """
 
     pose: Pose2D
     polygon: NDArray[np.float64]  # (N, 2)

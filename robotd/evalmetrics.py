@@ -190,17 +190,64 @@ def focus_metrics(world: Any, result: dict[str, Any], out: Any, rec: Any, max_ra
     }
 
 
-def boticelli_metrics(world: Any, result: dict[str, Any], rec: Any, robot_radius: float) -> dict[str, Any]:
-    from drivers.sim.truth import first_hit, occupancy_raster
+def _anchor(result: dict[str, Any], look: int) -> Any:
+    """World points placed by a LOOK's odometry pose -> placed by its true pose (N, 2) -> (N, 2)."""
+    p = result["poses"][look]
+    d = math.radians(p["heading"] - p["heading_odo"])
+    c, s = math.cos(d), math.sin(d)
+    rot = np.array([[c, -s], [s, c]])
+    odo, true = np.array([p["x_odo"], p["y_odo"]]), np.array([p["x"], p["y"]])
 
-    rel = []
+    def f(xy: Any) -> np.ndarray:
+        return (np.asarray(xy, dtype=np.float64).reshape(-1, 2) - odo) @ rot.T + true
+
+    return f
+
+
+def boticelli_metrics(world: Any, result: dict[str, Any], rec: Any, robot_radius: float,
+                      cap: float = 1.0) -> dict[str, Any]:  # fmt: skip
+    """The method's own accuracy, each LOOK's output re-anchored from its odometry pose to its true
+    pose (the method maps locally; where odometry puts it in the world is odometry's error, and
+    `poses` holds both), and the same figures as published, placed by odometry (`*_world`).
+
+    Depth: median relative error of the depth points whose true range (from the true camera of
+    their LOOK, along the same ray) is 1-3 m. Per navigation polygon: whether it contains a true
+    obstacle cell; its coverage of the true free area within `cap` of the robot, counted two ways:
+    `free_area_coverage` against every cell at least the robot radius from any obstacle (where the
+    centre may be), `reachable_coverage` against the part of those the robot disc reaches in a
+    straight line from where it stands without touching an obstacle (what a star-shaped polygon can
+    describe: cells round a corner are not in it). Exploration points closer than half the radius
+    to an obstacle (a few cm of range error at the cap leave the polygon less than fully shrunk),
+    and the distance from each obstacle point to the nearest true obstacle, are reported too
+    (obstacle points are where the obstacles are, not on the shrunk polygon).
+    """
+    out: dict[str, Any] = {}
+    for suffix, anchored in (("", True), ("_world", False)):
+        m = _boticelli_figures(world, result, rec, robot_radius, cap, anchored)
+        out |= {k + suffix: v for k, v in m.items() if suffix == "" or k not in ("depth_points", "polygons")}
+    return out
+
+
+def _boticelli_figures(world: Any, result: dict[str, Any], rec: Any, robot_radius: float, cap: float,
+                       anchored: bool) -> dict[str, Any]:  # fmt: skip
+    import cv2
+
+    from drivers.sim.truth import first_hit, occupancy_raster
+    from mapping.navpoly import LocalPolygon, points_in_star, swept_limit
+
+    def place(look: int, xy: Any) -> np.ndarray:
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        return _anchor(result, look)(xy) if anchored and look < len(result["poses"]) else xy
+
+    rel: list[float] = []
     for p in result["depth_points"]:
         i = int(p.get("look", 0))
         if i >= len(rec.records):
             continue
         r = rec.records[i]
         cam = _true_camera(r, r.look.views[0]).position
-        vec = np.array([p["x"], p["y"], p["z"]]) - cam
+        xy = place(i, [p["x"], p["y"]])[0]
+        vec = np.array([xy[0], xy[1], p["z"]]) - cam
         d_est = float(np.linalg.norm(vec))
         if d_est <= 0:
             continue
@@ -208,36 +255,61 @@ def boticelli_metrics(world: Any, result: dict[str, Any], rec: Any, robot_radius
         if 1.0 <= d_true <= 3.0:
             rel.append(abs(d_est - d_true) / d_true)
     res = 0.02
-    contains, coverage = 0, []
-    for nav in result["navpolys"]:
-        poly = np.array(nav["polygon"]).reshape(-1, 2)
-        px, py = nav["pose"]["x"], nav["pose"]["y"]
-        n = math.ceil(1.2 / res)
+    contains, expl_bad = 0, 0
+    coverage: list[float] = []
+    reach_cov: list[float] = []
+    obst_err: list[float] = []
+    angles = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    for k, nav in enumerate(result["navpolys"]):
+        look = int(nav.get("look", k))
+        poly = place(look, nav["polygon"])
+        truth = result["poses"][look] if look < len(result["poses"]) else None
+        if truth is not None and math.isfinite(truth["x"]):
+            px, py = float(truth["x"]), float(truth["y"])
+        else:
+            px, py = nav["pose"]["x"], nav["pose"]["y"]
+        n = math.ceil((cap + robot_radius + 0.1) / res)
         origin = (px - n * res, py - n * res)
         shape = (2 * n, 2 * n)
         occ = occupancy_raster(world, res, origin, shape)
         xs = origin[0] + (np.arange(shape[1]) + 0.5) * res
         ys = origin[1] + (np.arange(shape[0]) + 0.5) * res
         gx, gy = np.meshgrid(xs, ys)
-        inside = _inside(np.stack([gx.ravel(), gy.ravel()], 1), poly).reshape(shape) if len(poly) >= 3 else \
-            np.zeros(shape, bool)  # fmt: skip
+        g = np.stack([gx.ravel(), gy.ravel()], 1)
+        inside = _inside(g, poly).reshape(shape) if len(poly) >= 3 else np.zeros(shape, bool)
         if np.any(inside & occ):
             contains += 1
-        # true free area within 1 m: free cells at least the robot radius from any obstacle
-        import cv2
-
         dist = cv2.distanceTransform((~occ).astype(np.uint8), cv2.DIST_L2, 5) * res
-        free = (dist >= robot_radius) & (np.hypot(gx - px, gy - py) <= 1.0)
+        free = (dist >= robot_radius) & (np.hypot(gx - px, gy - py) <= cap)
         if np.any(free):
-            coverage.append(np.count_nonzero(inside & free) / np.count_nonzero(free))
+            coverage.append(float(np.count_nonzero(inside & free) / np.count_nonzero(free)))
+        # the ideal polygon: the same straight-line disc sweep, on the true obstacles
+        occ_xy = g[occ.ravel()]
+        ideal_d = swept_limit(angles, occ_xy - (px, py), robot_radius, cap)
+        ideal = points_in_star(LocalPolygon(angles, ideal_d, ideal_d), g - (px, py)).reshape(shape) & free
+        if np.any(ideal):
+            reach_cov.append(float(np.count_nonzero(inside & ideal) / np.count_nonzero(ideal)))
+        if len(occ_xy):
+            for q in place(look, nav["exploration_points"]):
+                expl_bad += int(float(np.min(np.hypot(*(occ_xy - q).T))) < 0.5 * robot_radius)
+            obst_err += [float(np.min(np.hypot(*(occ_xy - q).T))) for q in place(look, nav["obstacle_points"])]
+
+    def stat(v: list[float], f: Any) -> float | None:
+        return round(float(f(v)), 4) if v else None
+
     return {
         "depth_points": len(result["depth_points"]),
         "depth_points_1_3m": len(rel),
-        "depth_median_rel_error": round(float(np.median(rel)), 4) if rel else None,
+        "depth_median_rel_error": stat(rel, np.median),
         "polygons": len(result["navpolys"]),
         "polygons_containing_obstacles": contains,
-        "free_area_coverage_min": round(float(min(coverage)), 4) if coverage else None,
-        "free_area_coverage_mean": round(float(np.mean(coverage)), 4) if coverage else None,
+        "free_area_coverage_min": stat(coverage, min),
+        "free_area_coverage_mean": stat(coverage, np.mean),
+        "reachable_coverage_min": stat(reach_cov, min),
+        "reachable_coverage_mean": stat(reach_cov, np.mean),
+        "exploration_points_near_obstacles": expl_bad,
+        "obstacle_points": len(obst_err),
+        "obstacle_point_median_error_m": stat(obst_err, np.median),
     }
 
 

@@ -183,7 +183,7 @@ def build_result(method: str, world: Any, seed: int, rec: Recording, out: Path) 
             nav = u.navpoly
             px, py, ph = fr.pose(nav.pose)
             navpolys.append({
-                "pose": {"x": px, "y": py, "heading": math.degrees(ph)},
+                "look": len(poses) - 1, "pose": {"x": px, "y": py, "heading": math.degrees(ph)},
                 "polygon": fr.points(nav.polygon).tolist() if len(nav.polygon) else [],
                 "obstacle_points": fr.points(nav.obstacle_points).tolist() if len(nav.obstacle_points) else [],
                 "exploration_points": fr.points(nav.exploration_points).tolist() if len(nav.exploration_points) else [],

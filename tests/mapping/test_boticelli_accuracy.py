@@ -1,53 +1,73 @@
-"""Boticelli against ground truth in the arena world (camouflage-cloth walls, as in the paper's tests).
+"""Boticelli against ground truth in the arena world, through `robotd eval` (../shared/specs/world.md).
 
-Acceptance: depth median relative error <= 5 % over true ranges 1-3 m; over 20 robot positions the
-navigation polygon never contains a true obstacle and covers at least 70 % (mean) of the true free
-area within 1 m (the ideal polygon: points the robot disc reaches in a straight line without
-touching an obstacle; see `polygon_truth`). Frames are rendered at 320x240 and reduced by 2 to the
-paper's 160x120 depth images (the same depth resolution as 640x480 / 4, four times cheaper to
-render). Positions: uniform in the arena, heading random, the robot body clear of obstacles by 0.1 m.
+Acceptance (issue 7): depth median relative error <= 5 % over true ranges 1-3 m; over the 20
+positions of the arena acceptance route (config/routes/boticelli-arena.yaml) the navigation
+polygon never contains a true obstacle and covers at least 70 % (mean) of the true free area
+within 1 m. Figures from robotd/evalmetrics.py `boticelli_metrics`: `reachable_coverage` is the
+asserted one (the free cells the robot disc reaches in a straight line, what a star-shaped polygon
+can describe); `free_area_coverage` (every cell at least the robot radius from an obstacle,
+round corners too) is printed beside it.
+
+Each test is the real daemon in a subprocess (simulated B12 and PTU on ptys, the sim camera at
+640 x 480, the control loop driving the route, a full 15-pair PTU scan at every position) on a
+sim clock 4x real time. A full scan takes about 15 s of PTU time, so the route runs as two
+halves of 10 positions, one test each (about 80 s each on a loaded 2-core machine).
 """
 
 from __future__ import annotations
 
-import math
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
 
-import numpy as np
 import pytest
+import yaml
 
-from drivers.sim.render import Renderer
-from drivers.sim.world import World, load_world
-from mapping.boticelli_method import BOTICELLI_INTRINSICS, BOTICELLI_RADIUS, BoticelliParams, evaluate_boticelli
-from mapping.stereo import StereoParams
-from mapping.types import Pose2D
-
-INTR = BOTICELLI_INTRINSICS.scaled(320, 240)
+ROOT = Path(__file__).resolve().parents[2]
+ROUTE = ROOT / "config" / "routes" / "boticelli-arena.yaml"
 
 
-def robot_positions(world: World, n: int, seed: int, clearance: float = BOTICELLI_RADIUS + 0.1) -> list[Pose2D]:
-    """n poses uniform over the world's bounds where the robot disc (plus margin) touches nothing."""
-    rng = np.random.default_rng(seed)
-    x0, y0, x1, y1 = world.bounds
-    out: list[Pose2D] = []
-    while len(out) < n:
-        x, y = float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1))
-        if not world.obstacle_at(np.array(x), np.array(y)) and not world.collides(x, y, clearance):
-            out.append(Pose2D(x, y, float(rng.uniform(-math.pi, math.pi))))
-    return out
+def run_eval(tmp: Path, route: list[dict[str, float]], seed: int) -> dict[str, Any]:
+    path = tmp / "route.yaml"
+    path.write_text(yaml.safe_dump(route))
+    out = tmp / "out"
+    cmd = [
+        sys.executable, "-m", "robotd", "eval", "--world", "config/worlds/arena.yaml", "--method", "boticelli",
+        "--config", "config/boticelli.yaml", "--route", str(path), "--seed", str(seed), "--out", str(out),
+    ]  # fmt: skip
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400, check=False)
+    wall = time.perf_counter() - t0
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result: dict[str, Any] = json.loads((out / "result.json").read_text())
+    m = result["metrics"]
+    print(f"\nrobotd eval boticelli arena, {len(route)} positions, seed {seed}: {wall:.0f} s wall")
+    for k, v in m.items():
+        if k != "method":
+            print(f"boticelli_{k}: {v}")
+    return result
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(600)
-def test_arena_accuracy() -> None:
-    world = load_world("config/worlds/arena.yaml")
-    poses = robot_positions(world, 20, seed=3)
-    params = BoticelliParams(stereo=StereoParams(reduce=2), grid_baseline=True)
-    res = evaluate_boticelli(world, poses, seed=3, renderer=Renderer(world, INTR), params=params, intrinsics=INTR)
-    for k, v in res.items():
-        if k != "per_pose":
-            print(f"boticelli_{k}: {v}")
-    assert res["depth_points_1_3m"] > 2000
-    assert res["depth_median_rel_error"] <= 0.05
-    assert res["aln_polygons_containing_obstacles"] == 0
-    assert res["aln_coverage_mean"] >= 0.70
-    assert res["aln_bytes_mean"] * 100 < res["grid_bytes"]
+@pytest.mark.timeout(420)
+@pytest.mark.parametrize(("half", "seed"), [(0, 0), (1, 1)])
+def test_arena_accuracy_through_robotd_eval(tmp_path: Path, half: int, seed: int) -> None:
+    route = yaml.safe_load(ROUTE.read_text())
+    assert len(route) == 20
+    part = route[10 * half : 10 * half + 10]
+    result = run_eval(tmp_path, part, seed)
+    m = result["metrics"]
+    assert result["frames"] == len(part) and m["polygons"] == len(part)
+    # every LOOK happened where the route asked (a leg that went stale would look elsewhere)
+    for want, got in zip(part, result["poses"], strict=True):
+        assert abs(got["x"] - want["x"]) < 0.1 and abs(got["y"] - want["y"]) < 0.1
+    assert m["depth_points_1_3m"] > 1000
+    assert m["depth_median_rel_error"] <= 0.05
+    assert m["polygons_containing_obstacles"] == 0
+    assert m["exploration_points_near_obstacles"] == 0
+    assert m["reachable_coverage_mean"] >= 0.70
+    # obstacle points are at the obstacles (not a robot radius inside the polygon)
+    assert m["obstacle_points"] > 0 and m["obstacle_point_median_error_m"] < 0.1

@@ -69,8 +69,9 @@ def test_think_gives_depth_points_polygon_metrics(scan: tuple[BoticelliMethod, P
     de = np.hypot(nav.exploration_points[:, 0] - pose.x, nav.exploration_points[:, 1] - pose.y)
     np.testing.assert_allclose(de, m.params.navpoly.cap, atol=m.params.navpoly.on_cap_tol)
     if len(nav.obstacle_points):
+        # at the obstacles (within the cap plus the radius, where they can stop the robot's body)
         do = np.hypot(nav.obstacle_points[:, 0] - pose.x, nav.obstacle_points[:, 1] - pose.y)
-        assert do.max() < m.params.navpoly.cap
+        assert do.max() <= m.params.navpoly.cap + m.robot_radius + 1e-9
 
 
 def test_polygon_avoids_true_obstacles(
@@ -82,6 +83,13 @@ def test_polygon_avoids_true_obstacles(
     truth = polygon_truth(arena, pose, last.local, m.robot_radius, m.params.navpoly.cap)
     assert truth["obstacle_cells"] == 0
     assert truth["coverage"] > 0.5
+    # obstacle points are on the true obstacles (within a few cm), not a robot radius short of them
+    nav = up.navpoly
+    assert nav is not None and len(nav.obstacle_points) > 3
+    g = np.mgrid[-1.5:1.5:0.01, -1.5:1.5:0.01].reshape(2, -1).T + np.array([pose.x, pose.y])
+    occ = g[arena.obstacle_at(g[:, 0], g[:, 1])]
+    err = [float(np.min(np.hypot(*(occ - q).T))) for q in nav.obstacle_points]
+    assert np.median(err) < 0.06, err
     # and the depth points lie on surfaces: none floats in free space far from any obstacle or floor
     pts = np.array([[p.x, p.y, p.z] for p in up.depth_points])
     on_floor = pts[:, 2] < 0.05

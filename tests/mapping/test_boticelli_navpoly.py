@@ -16,6 +16,7 @@ from mapping.navpoly import (
     local_polygon,
     nav_polygon,
     points_in_star,
+    ray_reach,
     sample_points,
     swept_limit,
     to_odometry,
@@ -76,7 +77,8 @@ def test_intersection_over_heights_shrink_and_points() -> None:
     assert loc.dist[180 + 90] == pytest.approx(p.cap)
     obst, expl = sample_points(loc, p)
     assert len(obst) > 0 and len(expl) > 0
-    assert np.all(obst[:, 0] > 0) and np.all(np.hypot(obst[:, 0], obst[:, 1]) < p.cap)
+    # obstacle points are on the wall itself, not on the polygon a radius short of it
+    np.testing.assert_allclose(obst[:, 0], 0.7, atol=0.01)
     # nothing of the polygon is within the robot radius of the wall
     g = np.mgrid[-1.2:1.2:0.01, -1.2:1.2:0.01].reshape(2, -1).T
     inside = points_in_star(loc, g)
@@ -110,3 +112,60 @@ def test_navpolygon_is_in_the_odometry_frame() -> None:
     np.testing.assert_allclose(np.hypot(nav.polygon[:, 0] - 2.0, nav.polygon[:, 1] + 1.0), p.cap)
     np.testing.assert_allclose(to_odometry(pose, np.array([[1.0, 0.0]])), [[2.0, 0.0]], atol=1e-12)
     assert nav.obstacle_points.shape == (0, 2) and nav.exploration_points.shape[1] == 2
+
+
+def test_unknown_sector_is_not_free_and_does_not_close_the_polygon() -> None:
+    """The fit says free everywhere, but no ray went into a 40 degree sector: unknown there."""
+    p = NavPolyParams()
+    reach = np.full(360, 3.0)
+    sector = np.abs(ANG - math.pi / 2) < math.radians(20)
+    reach[sector] = 0.0
+    loc = local_polygon(ANG, np.full((2, 360), 3.0), (0.0, 0.0), 0.2, p, reach)
+    assert np.all(loc.dist[sector] == 0.0)  # pulled in onto the robot
+    obst, expl = sample_points(loc, p)
+    a_expl = np.arctan2(expl[:, 1], expl[:, 0])
+    assert not np.any(np.abs(a_expl - math.pi / 2) < math.radians(20))  # nothing claimed free there
+    assert len(obst) == 0  # unknown is not an obstacle
+    # ... and only that sector: beside it and opposite, the cap
+    for deg in (0, 180, -90, 60):
+        assert loc.dist[(deg + 180) % 360] == pytest.approx(p.cap)
+
+
+def test_reach_to_a_surface_bounds_the_disc_like_an_obstacle() -> None:
+    """Rays ended 0.8 m out ahead (e.g. at the foot of a plain wall the fit knows nothing about)."""
+    p = NavPolyParams()
+    reach = np.full(360, 3.0)
+    ahead = np.abs(ANG) < math.radians(30)
+    reach[ahead] = 0.8
+    loc = local_polygon(ANG, np.full((2, 360), 3.0), (0.0, 0.0), 0.2, p, reach)
+    assert loc.dist[180] == pytest.approx(0.6)
+    g = np.mgrid[-1.2:1.2:0.01, -1.2:1.2:0.01].reshape(2, -1).T
+    inside = points_in_star(loc, g)
+    a, r = np.arctan2(g[:, 1], g[:, 0]), np.hypot(g[:, 0], g[:, 1])
+    assert not np.any(inside & (np.abs(a) < math.radians(30)) & (r > 0.6 + 0.01))
+    obst, expl = sample_points(loc, p)
+    assert len(obst) == 0 and len(expl) > 0
+    assert not np.any(np.abs(np.arctan2(expl[:, 1], expl[:, 0])) < math.radians(30))
+
+
+def test_blind_zone_extrapolation_does_not_close_the_polygon() -> None:
+    """A low height's fit says 0.1 m all round, but the camera sees that height only from 0.5 m."""
+    p = NavPolyParams()
+    free = np.full((2, 360), 3.0)
+    free[0] = 0.1
+    closed = local_polygon(ANG, free, (0.0, 0.0), 0.2, p)
+    assert closed.dist.max() == 0.0
+    loc = local_polygon(ANG, free, (0.0, 0.0), 0.2, p, blind=np.array([0.5, 0.0]))
+    np.testing.assert_allclose(loc.dist, 0.3)  # the blind distance is kept, less the radius
+    free[1, 170:190] = 0.6  # what the upper height sees still counts
+    loc = local_polygon(ANG, free, (0.0, 0.0), 0.2, p, blind=np.array([0.5, 0.0]))
+    assert loc.dist[180] == pytest.approx(0.3)
+
+
+def test_ray_reach_window_and_lateral_limit() -> None:
+    a = np.radians(np.array([0.0, 3.0, 4.5, 6.0, -4.5]))
+    reach = ray_reach(a, np.array([0.0]), np.array([2.0]), math.radians(5.0), 0.15)
+    assert reach[0] == 2.0 and reach[1] == 2.0  # within 0.15 m of the ray all the way
+    assert reach[2] == pytest.approx(0.15 / math.sin(math.radians(4.5)))
+    assert reach[3] == 0.0  # outside the window
+    assert reach[4] == pytest.approx(reach[2])

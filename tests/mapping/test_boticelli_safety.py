@@ -1,0 +1,63 @@
+"""Boticelli in the office world (plain walls, plain boxes, a plain pillar: little texture).
+
+Where the scan has no depth evidence the space is unknown, not free: the navigation polygon must
+not contain a true obstacle and no exploration point may be claimed in or next to one. Without the
+evidence reach (`reach_window=0`, the paper's "no information = occupancy 0 = navigable") the same
+scans do put obstacles inside the polygon, which is what this guards against. Positions inside the
+room, beside the walls, the pillar and the plain blue box; frames at 320x240 reduced by 2 to the
+paper's 160x120 (same depth resolution as 640x480 / 4, cheaper to render).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from drivers.sim.render import Renderer
+from drivers.sim.world import load_world
+from mapping.boticelli_method import BOTICELLI_INTRINSICS, BoticelliMethod, BoticelliParams, polygon_truth, scan_views
+from mapping.stereo import StereoParams
+from mapping.types import Look, Pose2D
+
+INTR = BOTICELLI_INTRINSICS.scaled(320, 240)
+POSES = [
+    Pose2D(1.94, 0.68, math.radians(80)),  # 0.6 m from the south wall
+    Pose2D(1.85, 2.76, math.radians(34)),  # 0.45 m from the plain box's corner
+    Pose2D(0.75, 2.25, math.radians(107)),  # west wall, crate
+    Pose2D(3.65, 0.88, math.radians(131)),  # pillar, south wall
+    Pose2D(0.42, 4.16, math.radians(103)),  # north-west corner, cabinet
+    Pose2D(2.02, 0.99, math.radians(-147)),
+]
+
+
+@pytest.mark.timeout(300)
+def test_office_polygons_never_contain_obstacles() -> None:
+    world = load_world("config/worlds/office.yaml")
+    renderer = Renderer(world, INTR)
+    params = BoticelliParams(stereo=StereoParams(reduce=2))
+    paper = dataclasses.replace(params, navpoly=dataclasses.replace(params.navpoly, reach_window=0.0))
+    rng = np.random.default_rng(0)
+    ours, theirs, areas = [], [], []
+    for pose in POSES:
+        m = BoticelliMethod(params, INTR)
+        views = scan_views(renderer, m, pose, INTR, rng)
+        up = m.think(Look(tuple(views), pose))
+        assert m.last is not None and up.navpoly is not None
+        t = polygon_truth(world, pose, m.last.local, m.robot_radius, params.navpoly.cap)
+        ours.append(t["obstacle_cells"])
+        areas.append(t["area"])
+        # no exploration point in an obstacle or near one (half the radius: a few cm of range error
+        # at the cap shrink the polygon less than the full radius)
+        for q in up.navpoly.exploration_points:
+            assert not world.collides(float(q[0]), float(q[1]), 0.5 * m.robot_radius), (pose, q)
+        p = BoticelliMethod(paper, INTR)
+        p.think(Look(tuple(views), pose))
+        assert p.last is not None
+        theirs.append(polygon_truth(world, pose, p.last.local, p.robot_radius, params.navpoly.cap)["obstacle_cells"])
+    print(f"\noffice obstacle cells per polygon: evidence reach {ours}, without {theirs}; areas {np.round(areas, 2)}")
+    assert ours == [0] * len(POSES)
+    assert sum(c > 0 for c in theirs) >= 3  # the case matters: textureless sectors taken as free
+    assert min(areas) > 0.1  # not safe by being empty
