@@ -72,6 +72,10 @@ class BoticelliParams:
     pan_limit: float = math.radians(158.0)  # scan from -limit to +limit [rad]
     tilt: float = math.radians(-28.0)  # PTU tilt of the first frame of each pair [rad]
     drop: float = 0.02  # camera lowering between the frames of a pair [m]
+    # head positions are asked for on this grid [rad] (the PTU-46's step, 185.1428 arc-seconds), so
+    # the angles a view is stamped with are the ones the unit reached: at 160x120 a 2 cm baseline
+    # gives about 1 px of parallax at 3 m, and a rounding of 0.03 deg in the tilt would be 8 % depth
+    head_step: float = math.radians(185.1428 / 3600.0)
     # kept azimuth sector per image: +-(1 + overlap)/2 pan steps; 0 keeps each direction from the
     # image whose centre is nearest, 1 from both images that see it (the paper's "observed twice")
     band_overlap: float = 1.0
@@ -159,12 +163,21 @@ class BoticelliMethod:
         self.mount = mount
         self.robot_radius = robot_radius
         p = self.params
-        self.pans = np.linspace(-p.pan_limit, p.pan_limit, p.n_pans) if p.n_pans > 1 else np.zeros(1)
+        if p.n_pans > 1:  # evenly spaced on the head's grid
+            step = float(self._on_grid(np.array([2 * p.pan_limit / (p.n_pans - 1)]))[0])
+            self.pans = self._on_grid(np.array([-p.pan_limit]))[0] + step * np.arange(p.n_pans)
+        else:
+            self.pans = np.zeros(1)
         self.step = float(self.pans[1] - self.pans[0]) if p.n_pans > 1 else 2 * math.pi
-        self.tilt2 = drop_tilt(mount, p.tilt, p.drop)
-        self.blind = blind_distances(mount, intrinsics, p.tilt, p.navpoly.heights, p.stereo)
+        self.tilt = float(self._on_grid(np.array([p.tilt]))[0])
+        self.tilt2 = float(self._on_grid(np.array([drop_tilt(mount, self.tilt, p.drop)]))[0])
+        self.blind = blind_distances(mount, intrinsics, self.tilt, p.navpoly.heights, p.stereo)
         self.last: BoticelliScan | None = None
         self._reverse = False  # direction of the next scan
+
+    def _on_grid(self, a: F64) -> F64:
+        step = self.params.head_step
+        return np.round(a / step) * step if step > 0 else np.asarray(a, dtype=np.float64)
 
     @property
     def seen_twice(self) -> bool:
@@ -176,7 +189,7 @@ class BoticelliMethod:
         ended instead of slewing 317 degrees back); THINK pairs views by pan, not by order."""
         out: list[HeadPose] = []
         for pan in self.pans[::-1] if self._reverse else self.pans:
-            out += [HeadPose(float(pan), self.params.tilt), HeadPose(float(pan), self.tilt2)]
+            out += [HeadPose(float(pan), self.tilt), HeadPose(float(pan), self.tilt2)]
         return out
 
     # ---- think -------------------------------------------------------------------------------
@@ -257,7 +270,8 @@ class BoticelliMethod:
         ptu_xy = (self.mount.x, self.mount.y)
         reach = self.reach(frame, points, angles)
         blind = self.blind
-        local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind)
+        surface = self.surface(look.pose, points)
+        local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface)
         navpoly = nav_polygon(look.pose, local, p.navpoly)
         t3 = time.perf_counter()
         timings = {"stereo": t1 - t0, "aln": t2 - t1, "navpoly": t3 - t2}
@@ -272,7 +286,7 @@ class BoticelliMethod:
                     for h in p.navpoly.heights
                 ]
             )
-            scan.grid_local = local_polygon(angles, gfree, ptu_xy, self.robot_radius, p.navpoly, reach, blind)
+            scan.grid_local = local_polygon(angles, gfree, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface)
             timings["grid"] = time.perf_counter() - tg
             metrics["grid_bytes"] = grid.nbytes
         self.last = scan
@@ -293,6 +307,22 @@ class BoticelliMethod:
         dist = np.sqrt(np.maximum(phr[:, 2] ** 2 - phr[:, 1] ** 2, 0.0))
         nav = self.params.navpoly
         return ray_reach(angles, phr[:, 0], dist, nav.reach_window, nav.reach_lateral)
+
+    def surface(self, pose: Pose2D, points: F64) -> F64:
+        """Depth points (robot frame, (M, 2)) at the polygon's heights within reach of the robot's
+        body, each with another within `navpoly.surface_agree` [m] (a lone one may be a mismatch)."""
+        nav = self.params.navpoly
+        if not nav.surface_agree or not len(points):
+            return np.zeros((0, 2))
+        lo, hi = self.params.occupancy.sensor.floor_z, max(nav.heights) + 0.05
+        xy = local_to_robot(pose, points[:, :2])
+        sel = (points[:, 2] >= lo) & (points[:, 2] <= hi) & (np.hypot(xy[:, 0], xy[:, 1]) <= nav.cap + 0.5)
+        q = points[sel]
+        if len(q) < 2:
+            return np.zeros((0, 2))
+        d = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=2)
+        np.fill_diagonal(d, np.inf)
+        return xy[sel][d.min(axis=1) <= nav.surface_agree]
 
     def free_ranges(self, occ: OccupancyFunction, angles: F64) -> F64:
         """Horizontal free distance (H, A) [m] from the PTU axis per polygon height and direction."""

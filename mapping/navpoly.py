@@ -22,6 +22,9 @@ navigable, wherever there is no information, and its test area was walled with c
   every direction towards it).
 - Blind zone: at each height the camera cannot see nearer than a known distance (`blind`); the
   fit there is extrapolation, so a free range shorter than that is taken as that distance.
+- Surface points: registered depth points at obstacle heights, where two or more agree, bound the
+  swept disc directly as well: the fit, with its bounded pan slope, rounds off the corners of
+  boxes and can leave a corner a few cm inside the polygon.
 - Obstacle points are where the obstacles are (the unshrunk free range), not on the shrunk
   polygon, so a planner keeping its own clearance from them does not count the radius twice.
 """
@@ -53,6 +56,7 @@ class NavPolyParams:
     reach_window: float = math.radians(5.0)
     reach_lateral: float = 0.15  # ... and no farther than where it is this far [m] from the ray
     evidence_sweep_min: float = 0.5  # a reach at least this [m] bounds the swept disc (see above)
+    surface_agree: float = 0.05  # surface points need a neighbour this close [m]; 0 = not used
     obstacle_tol: float = 0.05  # an obstacle point needs its obstacle within the reach plus this [m]
 
 
@@ -110,11 +114,13 @@ def local_polygon(
     params: NavPolyParams,
     reach: F64 | None = None,
     blind: F64 | None = None,
+    surface: F64 | None = None,
 ) -> LocalPolygon:
     """Intersect per-height free distances (H, A) (horizontal, from the PTU axis), shrink, cap.
 
     `reach` (A,) is the evidence reach (see `ray_reach` and the module notes); `blind` (H,) the
-    nearest distance the camera sees at each height. The robot stands where it is, so its own
+    nearest distance the camera sees at each height; `surface` (M, 2) registered surface points
+    (robot frame) that bound the disc too. The robot stands where it is, so its own
     disc is free: free distances are at least the radius (an occupancy fit that reaches the
     robot's body is extrapolating into the camera's blind zone).
     """
@@ -138,6 +144,8 @@ def local_polygon(
         boundary = np.vstack([boundary, ptu + reach[sweeps, None] * u[sweeps]])
         # the centre never goes past the reach less the radius (head-on), also where it does not sweep
         radial = np.maximum(reach - robot_radius, 0.0)
+    if surface is not None and len(surface):
+        boundary = np.vstack([boundary, np.asarray(surface, dtype=np.float64).reshape(-1, 2)])
     dist = np.minimum(swept_limit(pans, boundary, robot_radius, params.cap), radial)
     return LocalPolygon(pans, dist, free, reach, (float(ptu[0]), float(ptu[1])), robot_radius, seen)
 

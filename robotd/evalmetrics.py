@@ -239,15 +239,25 @@ def _boticelli_figures(world: Any, result: dict[str, Any], rec: Any, robot_radiu
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         return _anchor(result, look)(xy) if anchored and look < len(result["poses"]) else xy
 
+    # the true camera that saw a point: of the LOOK's views (the first of each stereo pair when the
+    # head moved), the one with the point nearest its optical axis
+    cams: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for i, r in enumerate(rec.records):
+        views = r.look.views[0::2] if len(r.look.views) > 1 else r.look.views
+        poses = [_true_camera(r, v) for v in views]
+        cams[i] = (np.array([c.position for c in poses]), np.array([c.rotation[:, 2] for c in poses]))
     rel: list[float] = []
     for p in result["depth_points"]:
         i = int(p.get("look", 0))
-        if i >= len(rec.records):
+        if i not in cams:
             continue
-        r = rec.records[i]
-        cam = _true_camera(r, r.look.views[0]).position
         xy = place(i, [p["x"], p["y"]])[0]
-        vec = np.array([xy[0], xy[1], p["z"]]) - cam
+        q = np.array([xy[0], xy[1], p["z"]])
+        pos, axis = cams[i]
+        u = q - pos
+        cos = np.einsum("ij,ij->i", u, axis) / np.maximum(np.linalg.norm(u, axis=1), 1e-9)
+        cam = pos[int(np.argmax(cos))]
+        vec = q - cam
         d_est = float(np.linalg.norm(vec))
         if d_est <= 0:
             continue
