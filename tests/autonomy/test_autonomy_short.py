@@ -9,7 +9,10 @@ from pathlib import Path
 import pytest
 
 from drivers.sim.world import load_world
-from robotd.acceptance import GOAL_HALF_SIZE, run_once
+from robotd.acceptance import GOAL_HALF_SIZE, run_explore, run_once
+
+EXPLORE_CYCLES = 25
+EXPLORE_COVERAGE = 0.5  # measured 0.62 in 25 cycles (the full acceptance runs to 80 %)
 
 
 @pytest.mark.slow
@@ -22,6 +25,16 @@ async def test_focus_pioneer_reaches_the_office_goal_without_collision(tmp_path:
     print(f"\noffice/focus: gap {r.distance:.2f} m, {r.collisions} collisions, {r.cycles} cycles, "
           f"{r.sim_time:.0f} s simulated, {r.wall_time:.0f} s ({r.reason})")  # fmt: skip
     assert r.collisions == 0
-    # The short version asserts safety and progress; reaching the post within 300 mm in 9 of 10
-    # runs is the full acceptance's gate (python -m robotd.acceptance), not yet met reliably.
-    assert r.reached or r.distance <= 0.5 * start_gap, f"ended {r.distance:.2f} m from the goal post ({r.reason})"
+    assert start_gap > 4.0
+    assert r.reached, f"ended {r.distance:.2f} m from the goal post ({r.reason}, {r.events})"
+    assert r.reason == "goal_reached"  # the robot knows it is there and stops
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+async def test_edges_pioneer_explores_the_arena_without_collision(tmp_path: Path) -> None:
+    r = await run_explore("arena", "edges", 0, budget_cycles=EXPLORE_CYCLES, time_scale=2.0, state_dir=tmp_path)
+    print(f"\narena/edges explore: coverage {r['coverage']:.3f} of the reachable free area, {r['collisions']} "
+          f"collisions, {r['cycles']} cycles, {r['wall_time']:.0f} s ({r['reason']})")  # fmt: skip
+    assert r["collisions"] == 0
+    assert r["coverage"] >= EXPLORE_COVERAGE
