@@ -27,6 +27,7 @@ GOAL_WORLDS = ("office", "corridor", "arena", "cluttered")
 GOAL_HALF_SIZE = 0.1  # [m] the goal post is 0.2 x 0.2 m (world.md)
 SUCCESS_GAP = 0.3  # [m] success: the robot's edge within 300 mm of the goal post
 SIM_SECONDS_PER_CYCLE = 15.0  # a run also ends after budget x this many simulated seconds
+EXPLORE_GOAL = 0.8  # share of the reachable free floor seen
 
 
 def goal_tolerance(radius: float) -> float:
@@ -153,8 +154,10 @@ def reachable_free(world: Any, radius: float, res: float) -> tuple[np.ndarray, t
 
 
 async def run_explore(world: str, method: str, seed: int, *, budget_cycles: int, time_scale: float,
-                      state_dir: Path, config: str | None = None, res: float = 0.1) -> dict[str, Any]:  # fmt: skip
-    """Explore mode: the share of the reachable free floor the camera has seen within the budget."""
+                      state_dir: Path, config: str | None = None, res: float = 0.1,
+                      stop_at: float | None = EXPLORE_GOAL) -> dict[str, Any]:  # fmt: skip
+    """Explore mode: the share of the reachable free floor the camera has seen within the budget
+    (the run ends early once it is `stop_at`)."""
     from drivers.sim.truth import visible_free
     from drivers.sim.world import load_world
     from mapping.camera import camera_pose
@@ -169,8 +172,10 @@ async def run_explore(world: str, method: str, seed: int, *, budget_cycles: int,
     ])  # fmt: skip
     reach, origin = reachable_free(w, cfg.robot.radius, res)
     seen = np.zeros_like(reach)
+    n_reach = max(1, int(np.count_nonzero(reach)))
     daemon = Daemon(cfg)
     t0 = time.monotonic()
+    covered = asyncio.Event()
 
     def on_record(rec: Any) -> None:
         if rec.truth is None:
@@ -178,6 +183,8 @@ async def run_explore(world: str, method: str, seed: int, *, budget_cycles: int,
         for v in rec.look.views[:: max(1, len(rec.look.views) // 15)]:
             cam = camera_pose(rec.truth[0], rec.truth[1], rec.truth[2], v.mount, v.pan, v.tilt)
             seen[...] |= visible_free(w, cam, v.intrinsics, res, origin, reach.shape, max_range=5.0)
+        if stop_at is not None and np.count_nonzero(seen & reach) / n_reach >= stop_at:
+            covered.set()
 
     def on_ready(d: Daemon) -> None:
         assert d.cycle is not None
@@ -192,17 +199,17 @@ async def run_explore(world: str, method: str, seed: int, *, budget_cycles: int,
         while not (daemon.devices.base.last_state and ctl.state.paused == ""):
             await asyncio.sleep(0.05)
         ctl.set_mode("explore", reason="acceptance")
-        while cycle.cycles < budget_cycles and not task.done() and ctl.state.mode == "explore":
+        while cycle.cycles < budget_cycles and not task.done() and ctl.state.mode == "explore" and not covered.is_set():
             await asyncio.sleep(0.1)
         reason = "budget" if cycle.cycles >= budget_cycles else f"mode {ctl.state.mode}"
+        reason = "covered" if covered.is_set() else reason
         body = daemon.devices.sim.body if daemon.devices.sim is not None else None
         collisions = body.collisions if body is not None else -1
         cycles = cycle.cycles
     finally:
         daemon.stop_event.set()
         await task
-    n_reach = int(np.count_nonzero(reach))
-    cover = int(np.count_nonzero(seen & reach)) / max(1, n_reach)
+    cover = int(np.count_nonzero(seen & reach)) / n_reach
     return {"world": world, "method": method, "seed": seed, "coverage": round(cover, 3), "collisions": collisions,
             "cycles": cycles, "wall_time": round(time.monotonic() - t0, 1), "reason": reason}  # fmt: skip
 
@@ -289,7 +296,7 @@ def explore_all(worlds: list[str], methods: list[str], runs: int, budget: int, t
     return results
 
 
-def explore_table(results: list[dict[str, Any]], goal: float = 0.8) -> str:
+def explore_table(results: list[dict[str, Any]], goal: float = EXPLORE_GOAL) -> str:
     rows: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in results:
         rows.setdefault((r["world"], r["method"]), []).append(r)
