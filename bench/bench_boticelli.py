@@ -65,7 +65,10 @@ def bench_scan(method: BoticelliMethod, views: list[View], pose: Pose2D) -> dict
         occ.inverse = occ.aln.invert(2)  # the inversion itself (swap min/max, rescale weights) ...
         free_h = method.free_ranges(occ, angles)  # ... used at every polygon height
         reach = method.reach(scan.frame, scan.points, angles)
-        loc = local_polygon(angles, free_h, (0.0, 0.0), method.robot_radius, params.navpoly, reach)
+        surface = method.surface(pose, scan.points)
+        loc = local_polygon(
+            angles, free_h, (0.0, 0.0), method.robot_radius, params.navpoly, reach, method.blind, surface
+        )
         return nav_polygon(pose, loc, params.navpoly)
 
     runs = [timed(polygon) for _ in range(20)]

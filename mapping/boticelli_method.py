@@ -15,10 +15,12 @@ direction is seen twice), robot radius 0.2 m (B12 body, 12 in = 0.30 m across, p
 
 Choices the paper leaves open: the first tilt is -28 degrees (the view spans -47..-9 degrees, so
 obstacles are seen from about 0.4 m out between 0.3 m and the camera's height); the polygon heights
-are 0.3, 0.45 and 0.6 m above the floor: lower slices are not seen within about 0.5 m of the robot
-(the camera's blind zone), so the fit there is pure extrapolation and spuriously blocks the polygon;
-obstacles lower than 0.3 m are therefore not in the polygon's model. Floor points only free their
-rays (see `occupancy_fn`).
+are 0.3, 0.4, 0.5 and 0.6 m above the floor, and at each the camera sees nothing nearer than a
+known distance (`blind_distances`: 0.53 m at 0.3 m, 0.24 m at 0.6 m), where the fit is
+extrapolation and is not taken as an obstacle (`navpoly`); obstacles lower than 0.3 m are not in
+the polygon's model. Floor points only free their rays (see `occupancy_fn`). Where no ray went the
+space is unknown, not free (`navpoly`, evidence reach). Head angles are on the PTU's position grid
+and scans alternate direction.
 """
 
 from __future__ import annotations

@@ -42,7 +42,8 @@ class StereoParams:
     window: int = 5  # N = 5 x 5
     min_gradient: float = 1.5  # |dI/dv| of a feature [grey levels / pixel], reduced image
     e_max: float = 1600.0  # Tukey scale and acceptance limit of E [grey^2 over the window]
-    r_min: float = 0.25  # nearest depth searched [m]
+    r_min: float = 0.15  # nearest depth searched [m] (the camera swings 0.19 m out on its arm: an
+    # obstacle 0.35 m from the robot centre can be 0.17 m from the camera)
     r_max: float = 8.0  # farthest depth kept [m]
     search_step_px: float = 0.5  # coarse epipolar search step [px]
     refine_steps_px: tuple[float, ...] = (0.25, 0.1, 0.04)  # parabola refinement brackets [px]
