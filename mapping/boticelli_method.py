@@ -312,7 +312,7 @@ class BoticelliMethod:
 
     def surface(self, pose: Pose2D, points: F64) -> F64:
         """Depth points (robot frame, (M, 2)) at the polygon's heights within reach of the robot's
-        body, each with another within `navpoly.surface_agree` [m] (a lone one may be a mismatch)."""
+        body, each with another in its `navpoly.surface_agree` cube (a lone one may be a mismatch)."""
         nav = self.params.navpoly
         if not nav.surface_agree or not len(points):
             return np.zeros((0, 2))
@@ -322,9 +322,10 @@ class BoticelliMethod:
         q = points[sel]
         if len(q) < 2:
             return np.zeros((0, 2))
-        d = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=2)
-        np.fill_diagonal(d, np.inf)
-        return xy[sel][d.min(axis=1) <= nav.surface_agree]
+        _, inv, counts = np.unique(
+            np.floor(q / nav.surface_agree).astype(np.int64), axis=0, return_inverse=True, return_counts=True
+        )
+        return xy[sel][counts[inv.ravel()] >= 2]
 
     def free_ranges(self, occ: OccupancyFunction, angles: F64) -> F64:
         """Horizontal free distance (H, A) [m] from the PTU axis per polygon height and direction."""

@@ -56,7 +56,7 @@ class NavPolyParams:
     reach_window: float = math.radians(5.0)
     reach_lateral: float = 0.15  # ... and no farther than where it is this far [m] from the ray
     evidence_sweep_min: float = 0.5  # a reach at least this [m] bounds the swept disc (see above)
-    surface_agree: float = 0.05  # surface points need a neighbour this close [m]; 0 = not used
+    surface_agree: float = 0.05  # surface points need another in their cube of this size [m]; 0 = off
     obstacle_tol: float = 0.05  # an obstacle point needs its obstacle within the reach plus this [m]
 
 
@@ -101,9 +101,13 @@ def ray_reach(angles: F64, pans: F64, dist: F64, window: float, lateral: float =
     gap between them.
     """
     d = np.abs((pans[None, :] - angles[:, None] + math.pi) % (2 * math.pi) - math.pi)
+    rows, cols = np.nonzero(d <= window)
+    dd = d[rows, cols]
     with np.errstate(divide="ignore"):
-        side = np.where(d > 0, lateral / np.sin(np.minimum(d, math.pi / 2)), np.inf)
-    return np.where(d <= window, np.minimum(dist[None, :], side), 0.0).max(axis=1, initial=0.0)
+        side = np.where(dd > 0, lateral / np.sin(np.minimum(dd, math.pi / 2)), np.inf)
+    out = np.zeros(len(angles))
+    np.maximum.at(out, rows, np.minimum(dist[cols], side))
+    return out
 
 
 def local_polygon(
@@ -146,6 +150,8 @@ def local_polygon(
         radial = np.maximum(reach - robot_radius, 0.0)
     if surface is not None and len(surface):
         boundary = np.vstack([boundary, np.asarray(surface, dtype=np.float64).reshape(-1, 2)])
+    # points beyond the cap plus the radius cannot stop a disc that goes no farther than the cap
+    boundary = boundary[np.hypot(boundary[:, 0], boundary[:, 1]) < params.cap + robot_radius]
     dist = np.minimum(swept_limit(pans, boundary, robot_radius, params.cap), radial)
     return LocalPolygon(pans, dist, free, reach, (float(ptu[0]), float(ptu[1])), robot_radius, seen)
 
