@@ -35,8 +35,8 @@ from robotd.motion import Move
 from robotd.persist import StateError, StateStore
 
 IDLE_POLL = 0.2  # [s] how often an idle cycle checks whether it has work
-SONAR_OBSTACLE_RANGE = 0.8  # [m] forward sonar echoes nearer than this are obstacle points for the planner
-SONAR_OBSTACLE_HALF_ANGLE = math.radians(35)
+SONAR_OBSTACLE_RANGE = 0.8  # [m] sonar echoes nearer than this are obstacle points for the planner
+SONAR_OBSTACLE_HALF_ANGLE = math.radians(95)  # the front discs and the side ones (walls alongside)
 FEATURE_OBSTACLE_CONFIDENCE = 0.5  # edge features (vertical edges = object corners) this sure are obstacles
 BLOCK_SPACING = 0.05  # [m] between the points of the barrier a blocked move leaves behind
 BLOCK_HALF_ANGLE = math.radians(20)  # robotd.motion.follow turns on the spot beyond this bearing
@@ -202,7 +202,13 @@ class Cycle:
         self.frontier = pts
 
     def _sonar_obstacles(self) -> None:
-        """Sonar echoes become obstacle points too: the camera's near blind zone is the sonar's."""
+        """Sonar echoes become obstacle points too: the camera's near blind zone is the sonar's, and
+        a plain wall (no vertical edges, no floor texture at its foot) may be seen by it alone.
+
+        Only near echoes from the front and side discs: a 25 deg beam places its echo only roughly
+        (at 0.8 m, +-0.18 m across the beam), and not echoes inside the robot's own radius (a wall
+        slid past closely), which would leave the planner no admissible position.
+        """
         base = self.devices.base
         st, poses = base.last_state, base.sonar_poses
         if st is None or not poses:
@@ -210,11 +216,11 @@ class Cycle:
         c, s = math.cos(st.heading), math.sin(st.heading)
         pts = []
         for r, (sx, sy, sa) in zip(st.sonar, poses, strict=False):
-            # A 25 deg beam places its echo only roughly: use the near, forward discs, which cover
-            # the camera's blind zone, and not the side discs that graze door frames and walls.
             if r is None or not 0.05 < r < SONAR_OBSTACLE_RANGE or abs(sa) > SONAR_OBSTACLE_HALF_ANGLE:
                 continue
             ox, oy = sx + r * math.cos(sa), sy + r * math.sin(sa)
+            if math.hypot(ox, oy) < self.cfg.robot.radius + 0.02:
+                continue
             pts.append((st.x + c * ox - s * oy, st.y + s * ox + c * oy))
         if pts:
             self.obstacles = _dedup(np.vstack([self.obstacles, np.array(pts)]), 0.05)
