@@ -141,8 +141,10 @@ class Cycle:
                 views.append(self._view(await self.capture(), *self._head_angles()))
             else:
                 for hp in reqs:
-                    await ptu.move_to(hp.pan, hp.tilt, wait=True)
-                    views.append(self._view(await self.capture(), hp.pan, hp.tilt))
+                    # stamp the frame with where the head is (the unit's step rounds the request:
+                    # at stereo baselines of 2 cm a rounding of 0.05 deg is several % of depth)
+                    pan, tilt = await ptu.move_to(hp.pan, hp.tilt, wait=True)
+                    views.append(self._view(await self.capture(), pan, tilt))
         return Look(views=tuple(views), pose=pose)
 
     def _head_angles(self) -> tuple[float, float]:

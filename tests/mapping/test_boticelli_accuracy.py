@@ -12,7 +12,7 @@ Each test is the real daemon in a subprocess (simulated B12 and PTU on ptys, the
 640 x 480, the control loop driving the route, a full 15-pair PTU scan at every position) on a
 sim clock 4x real time (faster clocks starve the B12 link: its 0.56 s status deadline is then
 under 0.1 s of real time). A full scan takes about 15 s of PTU time, so the route runs as two
-halves of 10 positions, one test each (95-125 s each on a loaded 2-core machine). The coverage
+halves of 10 positions, both at once (two daemons; 110-130 s on a loaded 2-core machine). The coverage
 goal is not met yet: below 0.70 the test reports an expected failure with the figure.
 """
 
@@ -33,35 +33,48 @@ ROOT = Path(__file__).resolve().parents[2]
 ROUTE = ROOT / "config" / "routes" / "boticelli-arena.yaml"
 
 
-def run_eval(tmp: Path, route: list[dict[str, float]], seed: int) -> dict[str, Any]:
+def start_eval(tmp: Path, route: list[dict[str, float]], seed: int) -> subprocess.Popen[str]:
     path = tmp / "route.yaml"
     path.write_text(yaml.safe_dump(route))
-    out = tmp / "out"
     cmd = [
         sys.executable, "-m", "robotd", "eval", "--world", "config/worlds/arena.yaml", "--method", "boticelli",
-        "--config", "config/boticelli.yaml", "--route", str(path), "--seed", str(seed), "--out", str(out),
+        "--config", "config/boticelli.yaml", "--route", str(path), "--seed", str(seed), "--out", str(tmp / "out"),
     ]  # fmt: skip
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.fixture(scope="module")
+def halves(tmp_path_factory: pytest.TempPathFactory) -> dict[int, dict[str, Any]]:
+    """Both halves of the route at once (two daemons: most of a run is PTU time on the sim clock)."""
+    route = yaml.safe_load(ROUTE.read_text())
+    assert len(route) == 20
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400, check=False)
-    wall = time.perf_counter() - t0
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    result: dict[str, Any] = json.loads((out / "result.json").read_text())
-    m = result["metrics"]
-    print(f"\nrobotd eval boticelli arena, {len(route)} positions, seed {seed}: {wall:.0f} s wall")
-    for k, v in m.items():
-        if k != "method":
-            print(f"boticelli_{k}: {v}")
-    return result
+    procs = {}
+    for half, seed in ((0, 0), (1, 1)):
+        tmp = tmp_path_factory.mktemp(f"half{half}")
+        part = route[10 * half : 10 * half + 10]
+        procs[half] = (tmp, part, seed, start_eval(tmp, part, seed))
+    out: dict[int, dict[str, Any]] = {}
+    for half, (tmp, part, seed, proc) in procs.items():
+        _, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, err[-2000:]
+        result: dict[str, Any] = json.loads((tmp / "out" / "result.json").read_text())
+        result["route"] = part
+        print(f"\nrobotd eval boticelli arena, half {half} ({len(part)} positions), seed {seed}: "
+              f"{time.perf_counter() - t0:.0f} s wall")  # fmt: skip
+        for k, v in result["metrics"].items():
+            if k != "method":
+                print(f"boticelli_{k}: {v}")
+        out[half] = result
+    return out
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(420)
-@pytest.mark.parametrize(("half", "seed"), [(0, 0), (1, 1)])
-def test_arena_accuracy_through_robotd_eval(tmp_path: Path, half: int, seed: int) -> None:
-    route = yaml.safe_load(ROUTE.read_text())
-    assert len(route) == 20
-    part = route[10 * half : 10 * half + 10]
-    result = run_eval(tmp_path, part, seed)
+@pytest.mark.timeout(700)
+@pytest.mark.parametrize("half", [0, 1])
+def test_arena_accuracy_through_robotd_eval(halves: dict[int, dict[str, Any]], half: int) -> None:
+    result = halves[half]
+    part = result["route"]
     m = result["metrics"]
     assert result["frames"] == len(part) and m["polygons"] == len(part)
     # every LOOK happened where the route asked, by odometry (a leg that went stale would look
