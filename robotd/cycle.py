@@ -10,6 +10,7 @@ and staleness. Each phase is timed; the timings go out on `state/cycle`.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import functools
 import json
 import math
@@ -41,6 +42,8 @@ FEATURE_OBSTACLE_CONFIDENCE = 0.5  # edge features (vertical edges = object corn
 BLOCK_SPACING = 0.05  # [m] between the points of the barrier a blocked move leaves behind
 BLOCK_HALF_ANGLE = math.radians(20)  # robotd.motion.follow turns on the spot beyond this bearing
 BARRIER_CYCLES = 10
+SONAR_CYCLES = 20  # sonar obstacle points are kept this many cycles
+NO_WAY_EXPLORE = 2  # auto-mode cycles without a way to the goal before exploring for one
 FRONTIER_GIVE_UP = 3  # LOOKs taken within FRONTIER_REACH of a frontier point before it is given up
 FRONTIER_REACH = 0.6  # [m] (it lies behind something the robot cannot pass or see past)
 GOAL_SNAP = 1.0  # [m] a goal post sighted this near a commanded goal is that goal
@@ -104,6 +107,8 @@ class Cycle:
         self.frontier = np.zeros((0, 2))
         self.looked_from = np.zeros((0, 2))  # robot positions of the LOOKs so far
         self.barriers: list[tuple[int, np.ndarray]] = []  # (cycle, points) of blocked moves
+        self.sonar_points: list[tuple[int, np.ndarray]] = []  # (cycle, points) of near echoes
+        self._no_way = 0  # consecutive auto-mode plans with no move toward the goal
         self.latest: dict[str, MapUpdate] = {}
         self.latest_plan: Plan | None = None
         self.cycles = 0
@@ -182,6 +187,15 @@ class Cycle:
         if self.planner is not None and mode in ("auto", "explore"):
             t0 = time.perf_counter()
             plan = self.planner.plan(self._plan_input(look.pose, mode, updates))
+            if mode == "auto" and self.goal is not None and plan.target is None and not plan.reached:
+                # what is known holds no way to the goal: explore for one (the goal stays)
+                self._no_way += 1
+                if self._no_way >= NO_WAY_EXPLORE:
+                    alt = self.planner.plan(self._plan_input(look.pose, "explore", updates))
+                    if alt.target is not None:
+                        plan = dataclasses.replace(alt, reason=f"no way to the goal ({plan.reason}): exploring")
+            elif plan.target is not None:
+                self._no_way = 0
             timings["plan"] = time.perf_counter() - t0
         return updates, plan, timings
 
@@ -225,7 +239,7 @@ class Cycle:
                 continue
             pts.append((st.x + c * ox - s * oy, st.y + s * ox + c * oy))
         if pts:
-            self.obstacles = _dedup(np.vstack([self.obstacles, np.array(pts)]), 0.05)
+            self.sonar_points.append((self.cycles, np.array(pts)))
 
     def _blocked_obstacles(self) -> None:
         """The sonar stopped the last move: what blocked it becomes a barrier for the next plans.
@@ -254,9 +268,14 @@ class Cycle:
         self.event("blocked_barrier", {"ahead": round(ahead, 3), "points": n})
 
     def _obstacles_now(self) -> np.ndarray:
-        """Accumulated obstacle points plus the barriers of recently blocked moves."""
+        """Accumulated obstacle points plus recent sonar echoes and barriers of blocked moves.
+
+        Sonar points are short-term memory: odometry drift shifts old ones, and two drifted
+        copies of a doorway's sides close it."""
         self.barriers = [(k, p) for k, p in self.barriers if self.cycles - k < BARRIER_CYCLES]
-        return np.vstack([self.obstacles, *[p for _, p in self.barriers]])
+        self.sonar_points = [(k, p) for k, p in self.sonar_points if self.cycles - k < SONAR_CYCLES]
+        recent = [p for _, p in self.barriers] + [p for _, p in self.sonar_points]
+        return _dedup(np.vstack([self.obstacles, *recent]), 0.05) if recent else self.obstacles
 
     def set_goal(self, x: float, y: float) -> None:
         """A commanded goal (cmd/goal, odometry frame)."""
