@@ -37,7 +37,10 @@ from robotd.persist import StateError, StateStore
 
 IDLE_POLL = 0.2  # [s] how often an idle cycle checks whether it has work
 SONAR_OBSTACLE_RANGE = 0.8  # [m] sonar echoes nearer than this are obstacle points for the planner
-SONAR_OBSTACLE_HALF_ANGLE = math.radians(95)  # the front discs and the side ones (walls alongside)
+# The front discs only: the oblique and side discs' echoes, placed on their beam axes, closed
+# passages the robot fits through (office acceptance 10/10 -> 8/10 with them; cluttered/edges, whose
+# camera misses plain walls, 1/10 -> 9/10). A beam model would place them better.
+SONAR_OBSTACLE_HALF_ANGLE = math.radians(35)
 FEATURE_OBSTACLE_CONFIDENCE = 0.5  # edge features (vertical edges = object corners) this sure are obstacles
 BLOCK_SPACING = 0.05  # [m] between the points of the barrier a blocked move leaves behind
 BLOCK_HALF_ANGLE = math.radians(20)  # robotd.motion.follow turns on the spot beyond this bearing
@@ -221,9 +224,9 @@ class Cycle:
         """Sonar echoes become obstacle points too: the camera's near blind zone is the sonar's, and
         a plain wall (no vertical edges, no floor texture at its foot) may be seen by it alone.
 
-        Only near echoes from the front and side discs: a 25 deg beam places its echo only roughly
-        (at 0.8 m, +-0.18 m across the beam), and not echoes inside the robot's own radius (a wall
-        slid past closely), which would leave the planner no admissible position.
+        Only near echoes from the front discs: a 25 deg beam places its echo only roughly (at 0.8 m,
+        +-0.18 m across the beam), and not echoes inside the robot's own radius, which would leave
+        the planner no admissible position.
         """
         base = self.devices.base
         st, poses = base.last_state, base.sonar_poses
