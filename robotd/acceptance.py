@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -261,39 +261,42 @@ def explore_in_process(world: str, method: str, seed: int, budget: int, time_sca
     return doc
 
 
-def run_all(worlds: list[str], methods: list[str], runs: int, budget: int, time_scale: float,
-            jobs: int = 1) -> list[RunResult]:  # fmt: skip
+T = TypeVar("T")
+
+
+def _in_parallel(run: Callable[[str, str, int, int, float], T], report: Callable[[T], str], worlds: list[str],
+                 methods: list[str], runs: int, budget: int, time_scale: float, jobs: int) -> list[T]:  # fmt: skip
+    """Every (world, method, seed) through `run`, `jobs` at once; a line per result as it comes, in order."""
     from concurrent.futures import ThreadPoolExecutor
 
     todo = [(w, m, seed) for w in worlds for m in methods for seed in range(runs)]
     results = []
     with ThreadPoolExecutor(max(1, jobs)) as pool:
-        futures = [pool.submit(run_in_process, w, m, seed, budget, time_scale) for w, m, seed in todo]
-        for f in futures:
-            r = f.result()
-            ok = "ok " if r.reached else "FAIL"
-            print(f"{r.world:<10} {r.method:<10} seed {r.seed}: {ok} gap {r.distance:.2f} m, "
-                  f"{r.collisions} collisions, {r.cycles} cycles, {r.sim_time:.0f} s sim, {r.wall_time:.0f} s "
-                  f"({r.reason}) {r.events}", flush=True)  # fmt: skip
-            results.append(r)
+        for f in [pool.submit(run, w, m, seed, budget, time_scale) for w, m, seed in todo]:
+            results.append(f.result())
+            print(report(results[-1]), flush=True)
     return results
+
+
+def _run_line(r: RunResult) -> str:
+    ok = "ok " if r.reached else "FAIL"
+    return (f"{r.world:<10} {r.method:<10} seed {r.seed}: {ok} gap {r.distance:.2f} m, {r.collisions} collisions, "
+            f"{r.cycles} cycles, {r.sim_time:.0f} s sim, {r.wall_time:.0f} s ({r.reason}) {r.events}")  # fmt: skip
+
+
+def _explore_line(r: dict[str, Any]) -> str:
+    return (f"{r['world']:<10} {r['method']:<10} seed {r['seed']}: coverage {r['coverage']:.3f}, {r['collisions']} "
+            f"collisions, {r['cycles']} cycles, {r['wall_time']:.0f} s {r.get('reason', '')}")  # fmt: skip
+
+
+def run_all(worlds: list[str], methods: list[str], runs: int, budget: int, time_scale: float,
+            jobs: int = 1) -> list[RunResult]:  # fmt: skip
+    return _in_parallel(run_in_process, _run_line, worlds, methods, runs, budget, time_scale, jobs)
 
 
 def explore_all(worlds: list[str], methods: list[str], runs: int, budget: int, time_scale: float,
                 jobs: int = 1) -> list[dict[str, Any]]:  # fmt: skip
-    from concurrent.futures import ThreadPoolExecutor
-
-    todo = [(w, m, seed) for w in worlds for m in methods for seed in range(runs)]
-    results = []
-    with ThreadPoolExecutor(max(1, jobs)) as pool:
-        futures = [pool.submit(explore_in_process, w, m, seed, budget, time_scale) for w, m, seed in todo]
-        for f in futures:
-            r = f.result()
-            print(f"{r['world']:<10} {r['method']:<10} seed {r['seed']}: coverage {r['coverage']:.3f}, "
-                  f"{r['collisions']} collisions, {r['cycles']} cycles, {r['wall_time']:.0f} s {r.get('reason', '')}",
-                  flush=True)  # fmt: skip
-            results.append(r)
-    return results
+    return _in_parallel(explore_in_process, _explore_line, worlds, methods, runs, budget, time_scale, jobs)
 
 
 def explore_table(results: list[dict[str, Any]], goal: float = EXPLORE_GOAL) -> str:
