@@ -205,7 +205,7 @@ class Cycle:
     def _update_frontier(self, look: Look, updates: dict[str, MapUpdate]) -> None:
         """Coverage of this LOOK's frames, then the frontier points still worth a visit."""
         obstacles = self.obstacles
-        grid = next((u.grid for u in updates.values() if u.grid is not None and u.grid_is_occupancy), None)
+        grid = _occupancy_grid(updates)
         if grid is not None:
             occ = occupied_points(grid.prob, grid.resolution, grid.origin, 0.65)
             if len(occ):
@@ -333,7 +333,7 @@ class Cycle:
 
     def _plan_input(self, pose: Pose2D, mode: str, updates: dict[str, MapUpdate]) -> PlanInput:
         nav = next((u.navpoly for u in updates.values() if u.navpoly is not None), None)
-        grid = next((u.grid for u in updates.values() if u.grid is not None and u.grid_is_occupancy), None)
+        grid = _occupancy_grid(updates)
         feats = tuple(f for u in updates.values() for f in u.features)
         return PlanInput(
             pose=pose,
@@ -567,6 +567,11 @@ def plan_payload(plan: Plan, goal: tuple[float, float] | None) -> dict[str, Any]
         "path": np.round(plan.path, 3).tolist(),
         "info": {k: v for k, v in plan.info.items() if isinstance(v, int | float | str | bool)},
     }
+
+
+def _occupancy_grid(updates: dict[str, MapUpdate]) -> OccupancyGrid | None:
+    """The first grid of this THINK that is occupancy (not the edge method's evidence)."""
+    return next((u.grid for u in updates.values() if u.grid is not None and u.grid_is_occupancy), None)
 
 
 def _dedup(points: np.ndarray, radius: float) -> np.ndarray:
