@@ -125,9 +125,9 @@ async def test_robotd_eval_office(tmp_path: Path) -> None:
     The daemon's timing makes runs vary a little (one feature more or less: where the base stops
     depends on when the scaled sim clock sees the stop); the bounds hold with a margin over seeds
     0-4 (found 5-7 of 16, placeable 0.45-0.70, false 0-2 of 6-7, median 8-15 mm; a CI run of seed 0
-    gave 2 false of 7, so the bound is 2). The other worlds (config/routes/edges-cluttered.yaml, edges-arena.yaml) are not
-    asserted: there the method finds 20-60 % of the placeable edges with 0-80 % false features
-    (see the report of issue 5).
+    gave 2 false of 7, so the bound is 2). The other worlds (config/routes/edges-cluttered.yaml,
+    edges-arena.yaml) are not asserted: there the method finds 20-60 % of the placeable edges with
+    0-80 % false features (see the report of issue 5).
     """
     from robotd.evaluate import run_eval
 
