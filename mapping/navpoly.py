@@ -229,3 +229,40 @@ def points_in_star(local: LocalPolygon, pts: F64) -> NDArray[np.bool_]:
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(np.abs(den) > 1e-12, num / den, np.minimum(dist[i0], dist[i1]))
     return rad < t
+
+
+def inside_polygon(points: F64, polygon: F64) -> NDArray[np.bool_]:
+    """Even-odd test of points (N, 2) against a polygon (M, 2)."""
+    if len(polygon) < 3 or len(points) == 0:
+        return np.zeros(len(points), dtype=bool)
+    x, y = points[:, 0:1], points[:, 1:2]
+    x1, y1 = polygon[:, 0], polygon[:, 1]
+    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
+    crosses = ((y1 > y) != (y2 > y)) & (x < (x2 - x1) * (y - y1) / np.where(y2 == y1, 1e-12, y2 - y1) + x1)
+    return np.asarray(np.count_nonzero(crosses, axis=1) % 2 == 1)
+
+
+def distance_to_boundary(points: F64, polygon: F64) -> F64:
+    """Distance [m] of points (N, 2) to the nearest edge of a closed polygon (M, 2)."""
+    if len(polygon) < 2 or len(points) == 0:
+        return np.full(len(points), math.inf)
+    a, b = polygon, np.roll(polygon, -1, axis=0)
+    ab = b - a
+    t = ((points[:, None, :] - a[None]) * ab[None]).sum(-1) / np.maximum((ab**2).sum(-1), 1e-12)[None]
+    q = a[None] + np.clip(t, 0.0, 1.0)[..., None] * ab[None]
+    return np.asarray(np.hypot(points[:, None, 0] - q[..., 0], points[:, None, 1] - q[..., 1]).min(axis=1))
+
+
+def seen_free(points: F64, nav: NavPolygon, radius: float, margin: float = 0.05) -> NDArray[np.bool_]:
+    """Which earlier obstacle points (N, 2) a newer navigation polygon shows to be free floor.
+
+    The polygon is where the robot centre may go, already shrunk by `radius`, so the scan saw free
+    floor inside it and up to `radius` beyond its edge; a point there by more than `margin` is
+    contradicted (a depth outlier of an earlier scan, or drift). Departure from the paper, where
+    obstacle points only accumulate: never forgotten, a few false ones around the robot close a
+    pocket it can no longer plan out of.
+    """
+    poly = nav.polygon
+    if len(poly) < 3 or len(points) == 0:
+        return np.zeros(len(points), dtype=bool)
+    return inside_polygon(points, poly) | (distance_to_boundary(points, poly) < radius - margin)

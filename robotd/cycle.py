@@ -24,6 +24,7 @@ import numpy as np
 from drivers.clock import Clock
 from drivers.link import LinkState
 from mapping.camera import CameraMount, Intrinsics
+from mapping.navpoly import inside_polygon, seen_free
 from mapping.types import Feature, HeadPose, Look, MappingMethod, MapUpdate, OccupancyGrid, Pose2D, View
 from planning.coverage import FloorCoverage
 from planning.rewards import occupied_points, thin_points
@@ -323,10 +324,12 @@ class Cycle:
             nav = u.navpoly
             if nav is None:
                 continue
+            if len(self.obstacles):
+                self.obstacles = self.obstacles[~seen_free(self.obstacles, nav, self.cfg.robot.radius)]
             if len(nav.obstacle_points):
                 self.obstacles = _dedup(np.vstack([self.obstacles, nav.obstacle_points]), 0.05)
             if len(self.exploration):
-                keep = ~_inside(self.exploration, nav.polygon)
+                keep = ~inside_polygon(self.exploration, nav.polygon)
                 self.exploration = self.exploration[keep]
             if len(nav.exploration_points):
                 self.exploration = _dedup(np.vstack([self.exploration, nav.exploration_points]), 0.1)
@@ -581,14 +584,3 @@ def _dedup(points: np.ndarray, radius: float) -> np.ndarray:
     keys = np.floor(points / radius).astype(np.int64)
     _, idx = np.unique(keys, axis=0, return_index=True)
     return points[np.sort(idx)]
-
-
-def _inside(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """Even-odd test of points (N, 2) against a polygon (M, 2)."""
-    if len(polygon) < 3:
-        return np.zeros(len(points), dtype=bool)
-    x, y = points[:, 0:1], points[:, 1:2]
-    x1, y1 = polygon[:, 0], polygon[:, 1]
-    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
-    crosses = ((y1 > y) != (y2 > y)) & (x < (x2 - x1) * (y - y1) / np.where(y2 == y1, 1e-12, y2 - y1) + x1)
-    return np.asarray(np.count_nonzero(crosses, axis=1) % 2 == 1)

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from mapping.camera import CameraPose, camera_pose, project
+from mapping.navpoly import inside_polygon
 
 MATCH_RADIUS = 0.05  # [m] a feature within this of a true edge found that edge
 MAX_EDGE_RANGE = 8.0  # [m] world.md: an edge is seen within 8 m
@@ -286,7 +287,7 @@ def _boticelli_figures(world: Any, result: dict[str, Any], rec: Any, robot_radiu
         ys = origin[1] + (np.arange(shape[0]) + 0.5) * res
         gx, gy = np.meshgrid(xs, ys)
         g = np.stack([gx.ravel(), gy.ravel()], 1)
-        inside = _inside(g, poly).reshape(shape) if len(poly) >= 3 else np.zeros(shape, bool)
+        inside = inside_polygon(g, poly).reshape(shape) if len(poly) >= 3 else np.zeros(shape, bool)
         if np.any(inside & occ):
             contains += 1
         dist = cv2.distanceTransform((~occ).astype(np.uint8), cv2.DIST_L2, 5) * res
@@ -321,12 +322,6 @@ def _boticelli_figures(world: Any, result: dict[str, Any], rec: Any, robot_radiu
         "obstacle_points": len(obst_err),
         "obstacle_point_median_error_m": stat(obst_err, np.median),
     }
-
-
-def _inside(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    from robotd.cycle import _inside as inside
-
-    return inside(points, polygon)
 
 
 def metrics_for(method: str, world: Any, result: dict[str, Any], out: Any, rec: Any,

@@ -13,15 +13,17 @@ from mapping.navpoly import (
     LocalPolygon,
     NavPolyParams,
     horizontal,
+    inside_polygon,
     local_polygon,
     nav_polygon,
     points_in_star,
     ray_reach,
     sample_points,
+    seen_free,
     swept_limit,
     to_odometry,
 )
-from mapping.types import Pose2D
+from mapping.types import NavPolygon, Pose2D
 
 ANG = np.linspace(-math.pi, math.pi, 360, endpoint=False)
 
@@ -169,3 +171,15 @@ def test_ray_reach_window_and_lateral_limit() -> None:
     assert reach[2] == pytest.approx(0.15 / math.sin(math.radians(4.5)))
     assert reach[3] == 0.0  # outside the window
     assert reach[4] == pytest.approx(reach[2])
+
+
+def test_a_newer_polygon_clears_the_obstacle_points_it_saw_as_free() -> None:
+    # a square 1 m polygon around the origin (already shrunk by the 0.2 m radius)
+    sq = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    nav = NavPolygon(Pose2D(0.0, 0.0, 0.0), sq, np.zeros((0, 2)), np.zeros((0, 2)))
+    pts = np.array([[0.5, 0.2], [1.1, 0.0], [1.17, 0.5], [0.0, -1.25], [2.0, 2.0], [1.1, 1.1]])
+    free = seen_free(pts, nav, radius=0.2, margin=0.05)
+    # inside; 0.1 beyond the edge (within radius - margin); 0.17 beyond (not); 0.25 (an obstacle
+    # at the shrink distance, what the scan itself reports); far; corner diagonal 0.14
+    assert free.tolist() == [True, True, False, False, False, True]
+    assert inside_polygon(pts, sq).tolist() == [True, False, False, False, False, False]
