@@ -15,6 +15,7 @@ import functools
 import json
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,6 +26,7 @@ from drivers.clock import Clock
 from drivers.link import LinkState
 from mapping.camera import CameraMount, Intrinsics
 from mapping.navpoly import inside_polygon, seen_free
+from mapping.sonar_grid import SonarGrid
 from mapping.types import Feature, HeadPose, Look, MappingMethod, MapUpdate, OccupancyGrid, Pose2D, View
 from planning.coverage import FloorCoverage
 from planning.rewards import occupied_points, thin_points
@@ -37,16 +39,14 @@ from robotd.motion import Move
 from robotd.persist import StateError, StateStore
 
 IDLE_POLL = 0.2  # [s] how often an idle cycle checks whether it has work
-SONAR_OBSTACLE_RANGE = 0.8  # [m] sonar echoes nearer than this are obstacle points for the planner
-# The front discs only: the oblique and side discs' echoes, placed on their beam axes, closed
-# passages the robot fits through (office acceptance 10/10 -> 8/10 with them; cluttered/edges, whose
-# camera misses plain walls, 1/10 -> 9/10). A beam model would place them better.
-SONAR_OBSTACLE_HALF_ANGLE = math.radians(35)
+# [m] occupied sonar-grid cells this near the robot are obstacle points for the planner (farther,
+# drift has moved them more than the grid's evidence has faded)
+SONAR_OBSTACLE_RANGE = 2.0
+SONAR_SPACING = 0.1  # [m] they are thinned to this (less than any clearance: no gaps)
 FEATURE_OBSTACLE_CONFIDENCE = 0.5  # edge features (vertical edges = object corners) this sure are obstacles
 BLOCK_SPACING = 0.05  # [m] between the points of the barrier a blocked move leaves behind
 BLOCK_HALF_ANGLE = math.radians(20)  # robotd.motion.follow turns on the spot beyond this bearing
 BARRIER_CYCLES = 10
-SONAR_CYCLES = 20  # sonar obstacle points are kept this many cycles
 NO_WAY_EXPLORE = 2  # auto-mode cycles without a way to the goal before exploring for one
 FRONTIER_GIVE_UP = 3  # LOOKs taken within FRONTIER_REACH of a frontier point before it is given up
 FRONTIER_REACH = 0.6  # [m] (it lies behind something the robot cannot pass or see past)
@@ -111,7 +111,13 @@ class Cycle:
         self.frontier = np.zeros((0, 2))
         self.looked_from = np.zeros((0, 2))  # robot positions of the LOOKs so far
         self.barriers: list[tuple[int, np.ndarray]] = []  # (cycle, points) of blocked moves
-        self.sonar_points: list[tuple[int, np.ndarray]] = []  # (cycle, points) of near echoes
+        self.sonar_grid = SonarGrid()
+        self.sonar_points = np.zeros((0, 2))  # obstacles of the sonar grid at the last THINK
+        # (x, y, heading, ranges) of each status report since the last THINK (the loop appends)
+        self._sonar_reports: deque[tuple[float, float, float, tuple[float | None, ...]]] = deque(maxlen=2000)
+        base = getattr(devices, "base", None)
+        if base is not None and hasattr(base, "subscribe"):
+            base.subscribe(self._on_base_report)
         self._no_way = 0  # consecutive auto-mode plans with no move toward the goal
         self.latest: dict[str, MapUpdate] = {}
         self.latest_plan: Plan | None = None
@@ -181,6 +187,9 @@ class Cycle:
             timings[f"think_{m.name}"] = time.perf_counter() - t0
         self._accumulate(updates)
         t0 = time.perf_counter()
+        self.sonar_points = self._sonar_obstacles()
+        timings["sonar"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
         self._update_frontier(look, updates)
         timings["frontier"] = time.perf_counter() - t0
         if self.cfg.planning.detect_goal:
@@ -221,29 +230,30 @@ class Cycle:
             pts = pts[np.count_nonzero(d <= FRONTIER_REACH, axis=1) < FRONTIER_GIVE_UP]
         self.frontier = pts
 
-    def _sonar_obstacles(self) -> None:
-        """Sonar echoes become obstacle points too: the camera's near blind zone is the sonar's, and
-        a plain wall (no vertical edges, no floor texture at its foot) may be seen by it alone.
+    def _on_base_report(self, st: Any) -> None:
+        """Loop thread, every status report: keep the pose and ranges for the sonar grid (cheap)."""
+        if st.sonar:
+            self._sonar_reports.append((st.x, st.y, st.heading, tuple(st.sonar)))
 
-        Only near echoes from the front discs: a 25 deg beam places its echo only roughly (at 0.8 m,
-        +-0.18 m across the beam), and not echoes inside the robot's own radius, which would leave
-        the planner no admissible position.
+    def _sonar_obstacles(self) -> np.ndarray:
+        """Worker thread: the reports since the last THINK into the sonar grid, and its obstacles.
+
+        The camera's near blind zone is the sonar's, and a plain wall (no vertical edges, no floor
+        texture at its foot) may be seen by the sonar alone. The grid's wide-beam model puts an
+        echo where it comes from, not on the disc's axis (which closed passages beside box corners).
         """
-        base = self.devices.base
-        st, poses = base.last_state, base.sonar_poses
-        if st is None or not poses:
-            return
-        c, s = math.cos(st.heading), math.sin(st.heading)
-        pts = []
-        for r, (sx, sy, sa) in zip(st.sonar, poses, strict=False):
-            if r is None or not 0.05 < r < SONAR_OBSTACLE_RANGE or abs(sa) > SONAR_OBSTACLE_HALF_ANGLE:
-                continue
-            ox, oy = sx + r * math.cos(sa), sy + r * math.sin(sa)
-            if math.hypot(ox, oy) < self.cfg.robot.radius + 0.02:
-                continue
-            pts.append((st.x + c * ox - s * oy, st.y + s * ox + c * oy))
-        if pts:
-            self.sonar_points.append((self.cycles, np.array(pts)))
+        base = getattr(self.devices, "base", None)
+        if base is None or not base.sonar_poses:
+            return np.zeros((0, 2))
+        poses = base.sonar_poses
+        self.sonar_grid.decay()
+        while self._sonar_reports:
+            x, y, h, ranges = self._sonar_reports.popleft()
+            self.sonar_grid.add_reading(x, y, h, ranges, poses, self.cfg.robot.radius)
+        st = base.last_state
+        if st is None:
+            return np.zeros((0, 2))
+        return thin_points(self.sonar_grid.occupied_points(st.x, st.y, SONAR_OBSTACLE_RANGE), SONAR_SPACING)
 
     def _blocked_obstacles(self) -> None:
         """The sonar stopped the last move: what blocked it becomes a barrier for the next plans.
@@ -274,11 +284,10 @@ class Cycle:
     def _obstacles_now(self) -> np.ndarray:
         """Accumulated obstacle points plus recent sonar echoes and barriers of blocked moves.
 
-        Sonar points are short-term memory: odometry drift shifts old ones, and two drifted
-        copies of a doorway's sides close it."""
+        Both are short-term memory (the grid's evidence fades): odometry drift shifts old ones, and
+        two drifted copies of a doorway's sides close it."""
         self.barriers = [(k, p) for k, p in self.barriers if self.cycles - k < BARRIER_CYCLES]
-        self.sonar_points = [(k, p) for k, p in self.sonar_points if self.cycles - k < SONAR_CYCLES]
-        recent = [p for _, p in self.barriers] + [p for _, p in self.sonar_points]
+        recent = [p for _, p in self.barriers] + ([self.sonar_points] if len(self.sonar_points) else [])
         return _dedup(np.vstack([self.obstacles, *recent]), 0.05) if recent else self.obstacles
 
     def set_goal(self, x: float, y: float) -> None:
@@ -452,7 +461,6 @@ class Cycle:
             timings["drive"] = time.perf_counter() - t2
         t0 = time.perf_counter()
         look = None
-        self._sonar_obstacles()
         self._blocked_obstacles()
         if self.devices.camera is not None and self.methods:
             look = await self.look()

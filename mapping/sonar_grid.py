@@ -1,0 +1,156 @@
+"""Sonar occupancy grid: the wide-beam inverse model of Moravec and Elfes, in log-odds.
+
+A Polaroid ranger reports the nearest echo anywhere in its ~25 deg beam, so one reading says
+"free floor closer than r over the whole cone" and "something at r, somewhere on the arc", not
+"an obstacle on the axis". Readings from several places narrow the arc down to where the
+obstacle is: the arc cells in front of a wall are free in the beams of later readings, the wall's
+own cells stay on every arc. Placing the echo on the axis instead closed passages beside box
+corners (an oblique beam's echo comes from the corner, off its axis).
+
+The grid is a window of fixed size in the odometry frame that moves with the robot. Evidence
+decays by `decay` per cycle: odometry drift shifts old evidence, and two drifted copies of a
+doorway's sides would close it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class SonarGridParams:
+    resolution: float = 0.05  # [m]
+    size: float = 12.0  # [m] side of the window around the robot
+    half_beam: float = math.radians(12.5)  # Polaroid 6500 main lobe
+    max_range: float = 3.0  # [m] echoes farther than this only clear the cone up to it
+    # [m] depth of the occupied arc behind the echo range; it starts half a cell before it, where
+    # the free cone ends (an arc centred on the range put the walls' cells ~4 cm toward the robot,
+    # and narrowed gaps by twice that)
+    thickness: float = 0.05
+    l_free: float = -0.4  # log-odds per reading, a cell closer than the echo
+    l_occ: float = 0.6  # log-odds per reading, a cell on an arc 2 * arc_ref wide (wider arcs get less)
+    arc_ref: float = 0.1  # [m]
+    l_min: float = -2.0
+    l_max: float = 3.0
+    occupied: float = 1.0  # log-odds above which a cell is an obstacle (p ~ 0.73)
+    decay: float = 0.9  # evidence kept per cycle
+    min_move: float = 0.05  # [m] a reading is used again only after the robot moved this much ...
+    min_turn: float = math.radians(5.0)  # ... or turned this much (a standing robot repeats itself)
+
+    def __post_init__(self) -> None:
+        if self.resolution <= 0 or self.size < 4 * self.max_range:
+            # the robot stays in the window's middle half: a beam must fit in the last quarter
+            raise ValueError("sonar grid: need resolution > 0 and size >= 4 * max_range")
+        if not (self.l_free < 0 < self.l_occ and self.l_min < 0 < self.occupied < self.l_max):
+            raise ValueError("sonar grid: need l_free < 0 < l_occ and l_min < 0 < occupied < l_max")
+        if not 0.0 < self.decay <= 1.0:
+            raise ValueError("sonar grid: decay must be in (0, 1]")
+
+
+class SonarGrid:
+    def __init__(self, params: SonarGridParams | None = None) -> None:
+        self.p = params or SonarGridParams()
+        n = round(self.p.size / self.p.resolution)
+        self.logodds = np.zeros((n, n), np.float32)
+        self.origin = np.array([-self.p.size / 2, -self.p.size / 2])
+        self._last: tuple[float, float, float] | None = None
+
+    # --- the window -----------------------------------------------------------------------------
+    def _follow(self, x: float, y: float) -> None:
+        """Re-centre the window on the robot once it is within a quarter of the side of its edge."""
+        res, n = self.p.resolution, self.logodds.shape[0]
+        lo, hi = self.origin + self.p.size / 4, self.origin + 3 * self.p.size / 4
+        if lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1]:
+            return
+        shift = np.round((np.array([x, y]) - self.p.size / 2 - self.origin) / res).astype(int)  # (dx, dy) cells
+        moved = np.zeros_like(self.logodds)
+        dx, dy = int(shift[0]), int(shift[1])
+        src = self.logodds[max(0, dy) : n + min(0, dy), max(0, dx) : n + min(0, dx)]
+        moved[max(0, -dy) : max(0, -dy) + src.shape[0], max(0, -dx) : max(0, -dx) + src.shape[1]] = src
+        self.logodds = moved
+        self.origin = self.origin + shift * res
+
+    # --- evidence -------------------------------------------------------------------------------
+    def add_reading(self, x: float, y: float, heading: float, sonar: Sequence[float | None],
+                    poses: Sequence[tuple[float, float, float]], robot_radius: float) -> bool:  # fmt: skip
+        """One status report: the robot pose (odometry) and the ranges [m] of discs at robot-frame
+        `poses`. Returns whether it was used (the robot moved enough since the last one)."""
+        if self._last is not None:
+            lx, ly, lh = self._last
+            turn = abs(math.remainder(heading - lh, math.tau))
+            if math.hypot(x - lx, y - ly) < self.p.min_move and turn < self.p.min_turn:
+                return False
+        self._last = (x, y, heading)
+        self._follow(x, y)
+        c, s = math.cos(heading), math.sin(heading)
+        for r, (sx, sy, sa) in zip(sonar, poses, strict=False):
+            if r is None or r <= 0.0:
+                continue
+            self._beam(x + c * sx - s * sy, y + s * sx + c * sy, heading + sa, r)
+        self._clear_body(x, y, robot_radius)
+        return True
+
+    def _beam(self, bx: float, by: float, angle: float, r: float) -> None:
+        p = self.p
+        res, n = p.resolution, self.logodds.shape[0]
+        echo = r <= p.max_range
+        reach = min(r, p.max_range) + p.thickness
+        # the cells of the cone's bounding box
+        ends = [(bx, by)] + [(bx + reach * math.cos(angle + a), by + reach * math.sin(angle + a))
+                             for a in (-p.half_beam, 0.0, p.half_beam)]  # fmt: skip
+        xs, ys = [e[0] for e in ends], [e[1] for e in ends]
+        i0 = max(0, int((min(xs) - self.origin[0]) / res))
+        i1 = min(n, int((max(xs) - self.origin[0]) / res) + 1)
+        j0 = max(0, int((min(ys) - self.origin[1]) / res))
+        j1 = min(n, int((max(ys) - self.origin[1]) / res) + 1)
+        if i0 >= i1 or j0 >= j1:
+            return
+        cx = self.origin[0] + (np.arange(i0, i1) + 0.5) * res
+        cy = self.origin[1] + (np.arange(j0, j1) + 0.5) * res
+        dx, dy = cx[None, :] - bx, cy[:, None] - by
+        d = np.hypot(dx, dy)
+        off = np.abs(np.remainder(np.arctan2(dy, dx) - angle + math.pi, math.tau) - math.pi)
+        cone = off <= p.half_beam
+        block = self.logodds[j0:j1, i0:i1]
+        near = min(r, p.max_range) - 0.5 * res
+        free = cone & (d < near)
+        block[free] += p.l_free
+        if echo:
+            arc = cone & (d >= near) & (d <= r + p.thickness)
+            width = 2.0 * r * math.tan(p.half_beam)
+            block[arc] += p.l_occ * min(1.0, 2.0 * p.arc_ref / max(width, 1e-6))
+        np.clip(block, p.l_min, p.l_max, out=block)
+
+    def _clear_body(self, x: float, y: float, radius: float) -> None:
+        """The robot stands here: its footprint is free."""
+        res = self.p.resolution
+        i, j = (x - self.origin[0]) / res, (y - self.origin[1]) / res
+        k = int(radius / res) + 1
+        n = self.logodds.shape[0]
+        j0, j1, i0, i1 = max(0, int(j) - k), min(n, int(j) + k + 1), max(0, int(i) - k), min(n, int(i) + k + 1)
+        if j0 >= j1 or i0 >= i1:
+            return
+        cy = (np.arange(j0, j1) + 0.5)[:, None] - j
+        cx = (np.arange(i0, i1) + 0.5)[None, :] - i
+        body = np.hypot(cx, cy) * res <= radius
+        block = self.logodds[j0:j1, i0:i1]
+        block[body] = np.minimum(block[body], 0.0)
+
+    def decay(self) -> None:
+        """One cycle passed: old evidence counts less."""
+        self.logodds *= self.p.decay
+
+    def occupied_points(self, x: float, y: float, within: float) -> F64:
+        """Centres [m] of the occupied cells within `within` of (x, y)."""
+        jj, ii = np.nonzero(self.logodds > self.p.occupied)
+        if len(jj) == 0:
+            return np.zeros((0, 2))
+        pts = self.origin + (np.column_stack([ii, jj]) + 0.5) * self.p.resolution
+        return pts[np.hypot(pts[:, 0] - x, pts[:, 1] - y) <= within]

@@ -1,0 +1,66 @@
+"""The cycle turns the base's status reports into sonar-grid obstacle points for the planner."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from drivers.arcos.params import params_for
+from drivers.base import BaseState
+from drivers.clock import FakeClock
+from drivers.sim.body import Body, RectRoom
+from robotd.config import load_config
+from robotd.cycle import SONAR_OBSTACLE_RANGE, Cycle
+
+
+@dataclass
+class ReportingBase:
+    """What the cycle uses of a base driver: subscribers, disc poses, the last report."""
+
+    sonar_poses: list[tuple[float, float, float]]
+    last_state: BaseState | None = None
+    subscribers: list[Any] = field(default_factory=list)
+
+    def subscribe(self, cb: Any) -> None:
+        self.subscribers.append(cb)
+
+    def report(self, st: BaseState) -> None:
+        self.last_state = st
+        for cb in self.subscribers:
+            cb(st)
+
+
+@dataclass
+class Devices:
+    base: ReportingBase
+
+
+def test_a_plain_wall_passed_by_the_side_discs_becomes_obstacle_points_where_it_is() -> None:
+    poses = params_for("p2dx").sonar_poses()
+    base = ReportingBase(poses)
+    cycle = Cycle(load_config(None), FakeClock(), Devices(base), None, None, [], None,  # type: ignore[arg-type]
+                  lambda *a: None)  # fmt: skip
+    body = Body(env=RectRoom(-3.0, -0.8, 6.0, 3.0))  # a plain wall 0.8 m to the right of the drive
+    for k in range(60):  # 3 m at 0.05 m per report
+        body.x = 0.05 * k
+        ranges = tuple(r if r < 5.0 else None for r in body.sonar(poses))
+        base.report(BaseState(0.1 * k, body.x, 0.0, 0.0, 0.2, 0.0, 13.0, True, False, sonar=ranges))
+    pts = cycle._sonar_obstacles()
+    assert len(pts) >= 10
+    assert np.all(np.abs(pts[:, 1] + 0.8) <= 0.08)  # on the wall, nothing on the free floor
+    assert np.all(np.hypot(pts[:, 0] - body.x, pts[:, 1]) <= SONAR_OBSTACLE_RANGE + 1e-9)
+    assert not cycle._sonar_reports  # consumed
+    # a standing robot adds nothing more, and the evidence fades over the cycles
+    for _ in range(25):
+        pts = cycle._sonar_obstacles()
+    assert len(pts) == 0
+
+
+def test_a_base_without_sonar_gives_no_points() -> None:
+    base = ReportingBase([])
+    cycle = Cycle(load_config(None), FakeClock(), Devices(base), None, None, [], None,  # type: ignore[arg-type]
+                  lambda *a: None)  # fmt: skip
+    base.report(BaseState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 13.0, True, False))
+    assert len(cycle._sonar_obstacles()) == 0
