@@ -26,7 +26,9 @@ from robotd.evaluate import METHOD_CONFIGS, Frame2D
 GOAL_WORLDS = ("office", "corridor", "arena", "cluttered")
 GOAL_HALF_SIZE = 0.1  # [m] the goal post is 0.2 x 0.2 m (world.md)
 SUCCESS_GAP = 0.3  # [m] success: the robot's edge within 300 mm of the goal post
-SIM_SECONDS_PER_CYCLE = 15.0  # a run also ends after budget x this many simulated seconds
+# a run also ends after budget x (this + the LOOK's frames x SIM_SECONDS_PER_VIEW) simulated seconds
+SIM_SECONDS_PER_CYCLE = 15.0
+SIM_SECONDS_PER_VIEW = 0.5  # a Boticelli LOOK is 30 frames and 30 PTU moves, ~13 s
 EXPLORE_GOAL = 0.8  # share of the reachable free floor seen
 
 
@@ -54,6 +56,7 @@ class RunResult:
     wall_time: float  # [s]
     reason: str = ""
     events: dict[str, int] = field(default_factory=dict)  # how often each daemon event fired
+    plans: dict[str, int] = field(default_factory=dict)  # how often each plan reason came (why a run failed)
 
 
 async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, time_scale: float,
@@ -86,11 +89,19 @@ async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, ti
 
     daemon.event = event  # type: ignore[method-assign]
 
+    reasons: list[str] = []
+
+    def record(rec: CycleRecord) -> None:
+        if rec.plan is not None:
+            reasons.append(rec.plan.reason.split(" (")[0])
+        if on_record is not None:
+            on_record(rec)
+
     def on_ready(d: Daemon) -> None:
         assert d.cycle is not None
         d.goal = (goal_odom.x, goal_odom.y)
         d.cycle.set_goal(goal_odom.x, goal_odom.y)
-        d.cycle.on_record = on_record
+        d.cycle.on_record = record
 
     daemon.on_ready = on_ready
     task = asyncio.create_task(daemon.run())
@@ -103,8 +114,9 @@ async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, ti
         while not (daemon.devices.base.last_state and ctl.state.paused == ""):
             await asyncio.sleep(0.05)
         sim_t0 = daemon.clock.now()
+        sim_budget = budget_cycles * (SIM_SECONDS_PER_CYCLE + SIM_SECONDS_PER_VIEW * len(cycle.head_requests()))
         ctl.set_mode("auto", reason="acceptance")
-        while cycle.cycles < budget_cycles and daemon.clock.now() - sim_t0 < budget_cycles * SIM_SECONDS_PER_CYCLE:
+        while cycle.cycles < budget_cycles and daemon.clock.now() - sim_t0 < sim_budget:
             if task.done():
                 task.result()
                 reason = "daemon stopped"
@@ -128,8 +140,9 @@ async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, ti
         await task
     gap = dist - GOAL_HALF_SIZE - cfg.robot.radius  # robot edge to the goal post's face [m]
     counts = {k: events.count(k) for k in sorted(set(events))}
+    plans = {k: reasons.count(k) for k in sorted(set(reasons))}
     return RunResult(world, method, seed, gap <= SUCCESS_GAP, gap, collisions, cycles, sim_time,
-                     time.monotonic() - t0, reason, counts)  # fmt: skip
+                     time.monotonic() - t0, reason, counts, plans)  # fmt: skip
 
 
 def reachable_free(world: Any, radius: float, res: float) -> tuple[np.ndarray, tuple[float, float]]:
@@ -281,7 +294,8 @@ def _in_parallel(run: Callable[[str, str, int, int, float], T], report: Callable
 def _run_line(r: RunResult) -> str:
     ok = "ok " if r.reached else "FAIL"
     return (f"{r.world:<10} {r.method:<10} seed {r.seed}: {ok} gap {r.distance:.2f} m, {r.collisions} collisions, "
-            f"{r.cycles} cycles, {r.sim_time:.0f} s sim, {r.wall_time:.0f} s ({r.reason}) {r.events}")  # fmt: skip
+            f"{r.cycles} cycles, {r.sim_time:.0f} s sim, {r.wall_time:.0f} s ({r.reason}) {r.events} "
+            f"{r.plans}")  # fmt: skip
 
 
 def _explore_line(r: dict[str, Any]) -> str:
