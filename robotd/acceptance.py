@@ -30,12 +30,17 @@ SUCCESS_GAP = 0.3  # [m] success: the robot's edge within 300 mm of the goal pos
 SIM_SECONDS_PER_CYCLE = 15.0
 SIM_SECONDS_PER_VIEW = 0.5  # a Boticelli LOOK is 30 frames and 30 PTU moves, ~13 s
 EXPLORE_GOAL = 0.8  # share of the reachable free floor seen
+SONAR_STANDOFF = 0.18  # [m] the gap to the post at which the sonar veto stops a Pioneer head-on
 
 
-def goal_tolerance(radius: float) -> float:
-    """Centre distance to the goal point at which the planner calls the goal reached [m]."""
-    # within the success gap with room for drift, outside the ~0.18 m the sonar veto keeps head-on
-    return GOAL_HALF_SIZE + radius + SUCCESS_GAP * 0.8
+def goal_tolerance(radius: float, sonar: bool = True) -> float:
+    """Centre distance to the goal point at which the planner calls the goal reached [m].
+
+    The planner aims at the middle of the gaps the robot can end at: from the closest it can get
+    (the sonar veto's standoff; without sonar, touching) to the success gap, so that the
+    odometry drift left in the goal's position has room on either side."""
+    closest = SONAR_STANDOFF if sonar else 0.0
+    return GOAL_HALF_SIZE + radius + (closest + SUCCESS_GAP) / 2
 
 
 def goal_blocked_reach(radius: float) -> float:
@@ -69,8 +74,10 @@ async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, ti
     w = load_world(world_path)
     if w.goal is None:
         raise ValueError(f"{world_path}: the world has no goal")
-    radius = load_config(config or METHOD_CONFIGS[method]).robot.radius
-    tolerance = goal_tolerance(radius)
+    base_cfg = load_config(config or METHOD_CONFIGS[method])
+    radius = base_cfg.robot.radius
+    # (our B12 driver reads no sonar ring: nothing keeps a B12 off the post but the planner)
+    tolerance = goal_tolerance(radius, sonar=base_cfg.base.kind != "b12")
     cfg = load_config(config or METHOD_CONFIGS[method], [
         f"sim.world={world_path}", f"sim.seed={seed}", f"mapping.methods=[{method}]", f"sim.time_scale={time_scale}",
         "zenoh.listen=[tcp/127.0.0.1:0]", f"robot.state_dir={state_dir}",
