@@ -274,7 +274,7 @@ class BoticelliMethod:
         blind = self.blind
         surface = self.surface(look.pose, points)
         local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface)
-        navpoly = nav_polygon(look.pose, local, p.navpoly)
+        navpoly = nav_polygon(look.pose, local, p.navpoly, float(np.max(blind)) if blind is not None else 0.0)
         t3 = time.perf_counter()
         timings = {"stereo": t1 - t0, "aln": t2 - t1, "navpoly": t3 - t2}
         scan = BoticelliScan(frame, kept, cameras, points, evidence, sigma_r, occ, local)

@@ -203,11 +203,12 @@ def to_odometry(pose: Pose2D, pts: F64) -> F64:
     return np.column_stack([pose.x + c * pts[:, 0] - s * pts[:, 1], pose.y + s * pts[:, 0] + c * pts[:, 1]])
 
 
-def nav_polygon(pose: Pose2D, local: LocalPolygon, params: NavPolyParams) -> NavPolygon:
-    """The `NavPolygon` in the odometry frame (obstacle points at the obstacles, unshrunk)."""
+def nav_polygon(pose: Pose2D, local: LocalPolygon, params: NavPolyParams, unseen_within: float = 0.0) -> NavPolygon:
+    """The `NavPolygon` in the odometry frame (obstacle points at the obstacles, unshrunk);
+    `unseen_within` [m]: the camera's blind zone around the robot."""
     verts = np.column_stack([local.dist * np.cos(local.angles), local.dist * np.sin(local.angles)])
     obst, expl = sample_points(local, params)
-    return NavPolygon(pose, to_odometry(pose, verts), to_odometry(pose, obst), to_odometry(pose, expl))
+    return NavPolygon(pose, to_odometry(pose, verts), to_odometry(pose, obst), to_odometry(pose, expl), unseen_within)
 
 
 def points_in_star(local: LocalPolygon, pts: F64) -> NDArray[np.bool_]:
@@ -258,11 +259,14 @@ def seen_free(points: F64, nav: NavPolygon, radius: float, margin: float = 0.05)
 
     The polygon is where the robot centre may go, already shrunk by `radius`, so the scan saw free
     floor inside it and up to `radius` beyond its edge; a point there by more than `margin` is
-    contradicted (a depth outlier of an earlier scan, or drift). Departure from the paper, where
-    obstacle points only accumulate: never forgotten, a few false ones around the robot close a
-    pocket it can no longer plan out of.
+    contradicted (a depth outlier of an earlier scan, or drift). Not within the camera's blind
+    zone (`nav.unseen_within`): the polygon is assumed free there, and a goal post the robot
+    stands next to was seen by earlier scans only. Departure from the paper, where obstacle
+    points only accumulate: never forgotten, a few false ones around the robot close a pocket it
+    can no longer plan out of.
     """
     poly = nav.polygon
     if len(poly) < 3 or len(points) == 0:
         return np.zeros(len(points), dtype=bool)
-    return inside_polygon(points, poly) | (distance_to_boundary(points, poly) < radius - margin)
+    seen = np.hypot(points[:, 0] - nav.pose.x, points[:, 1] - nav.pose.y) >= nav.unseen_within
+    return seen & (inside_polygon(points, poly) | (distance_to_boundary(points, poly) < radius - margin))

@@ -94,12 +94,15 @@ class NavPolygon:
     by the robot radius. `obstacle_points` are the obstacles' true positions (not shrunk): a
     planner keeps its own clearance from them without counting the radius twice.
     `exploration_points` lie where the polygon reaches its cap, never where the space is unknown.
+    Nearer than `unseen_within` to the pose the camera saw nothing (its blind zone): the polygon
+    there is assumed free, not seen free.
     """
 
     pose: Pose2D
     polygon: NDArray[np.float64]  # (N, 2)
     obstacle_points: NDArray[np.float64]  # (K, 2)
     exploration_points: NDArray[np.float64]  # (M, 2)
+    unseen_within: float = 0.0  # [m]
 
 
 @dataclass(frozen=True, slots=True)

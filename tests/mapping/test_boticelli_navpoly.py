@@ -183,3 +183,11 @@ def test_a_newer_polygon_clears_the_obstacle_points_it_saw_as_free() -> None:
     # at the shrink distance, what the scan itself reports); far; corner diagonal 0.14
     assert free.tolist() == [True, True, False, False, False, True]
     assert inside_polygon(pts, sq).tolist() == [True, False, False, False, False, False]
+
+
+def test_the_blind_zone_clears_nothing() -> None:
+    # the robot stands next to a post an earlier scan saw; this scan's polygon is only assumed free there
+    sq = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    nav = NavPolygon(Pose2D(0.0, 0.0, 0.0), sq, np.zeros((0, 2)), np.zeros((0, 2)), unseen_within=0.5)
+    pts = np.array([[0.3, 0.0], [0.0, -0.45], [0.7, 0.0]])
+    assert seen_free(pts, nav, radius=0.2).tolist() == [False, False, True]
