@@ -285,11 +285,11 @@ T = TypeVar("T")
 
 
 def _in_parallel(run: Callable[[str, str, int, int, float], T], report: Callable[[T], str], worlds: list[str],
-                 methods: list[str], runs: int, budget: int, time_scale: float, jobs: int) -> list[T]:  # fmt: skip
+                 methods: list[str], seeds: range, budget: int, time_scale: float, jobs: int) -> list[T]:  # fmt: skip
     """Every (world, method, seed) through `run`, `jobs` at once; a line per result as it comes, in order."""
     from concurrent.futures import ThreadPoolExecutor
 
-    todo = [(w, m, seed) for w in worlds for m in methods for seed in range(runs)]
+    todo = [(w, m, seed) for w in worlds for m in methods for seed in seeds]
     results = []
     with ThreadPoolExecutor(max(1, jobs)) as pool:
         for f in [pool.submit(run, w, m, seed, budget, time_scale) for w, m, seed in todo]:
@@ -310,14 +310,14 @@ def _explore_line(r: dict[str, Any]) -> str:
             f"collisions, {r['cycles']} cycles, {r['wall_time']:.0f} s {r.get('reason', '')}")  # fmt: skip
 
 
-def run_all(worlds: list[str], methods: list[str], runs: int, budget: int, time_scale: float,
+def run_all(worlds: list[str], methods: list[str], seeds: range, budget: int, time_scale: float,
             jobs: int = 1) -> list[RunResult]:  # fmt: skip
-    return _in_parallel(run_in_process, _run_line, worlds, methods, runs, budget, time_scale, jobs)
+    return _in_parallel(run_in_process, _run_line, worlds, methods, seeds, budget, time_scale, jobs)
 
 
-def explore_all(worlds: list[str], methods: list[str], runs: int, budget: int, time_scale: float,
+def explore_all(worlds: list[str], methods: list[str], seeds: range, budget: int, time_scale: float,
                 jobs: int = 1) -> list[dict[str, Any]]:  # fmt: skip
-    return _in_parallel(explore_in_process, _explore_line, worlds, methods, runs, budget, time_scale, jobs)
+    return _in_parallel(explore_in_process, _explore_line, worlds, methods, seeds, budget, time_scale, jobs)
 
 
 def explore_table(results: list[dict[str, Any]], goal: float = EXPLORE_GOAL) -> str:
@@ -345,6 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--worlds", default=",".join(GOAL_WORLDS))
     ap.add_argument("--methods", default="focus,edges")
     ap.add_argument("--runs", type=int, default=10, help="noise seeds per (world, method)")
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + runs - 1")
     ap.add_argument("--budget", type=int, default=80, help="cycles per run")
     ap.add_argument("--time-scale", type=float, default=2.0)
     ap.add_argument("--log-level", default="error", choices=["debug", "info", "warning", "error"])
@@ -371,10 +372,11 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(doc), flush=True)
         return 0
     worlds, methods = args.worlds.split(","), args.methods.split(",")
+    seeds = range(args.first_seed, args.first_seed + args.runs)
     if args.explore:
-        print(explore_table(explore_all(worlds, methods, args.runs, args.budget, args.time_scale, args.jobs)))
+        print(explore_table(explore_all(worlds, methods, seeds, args.budget, args.time_scale, args.jobs)))
         return 0
-    results = run_all(worlds, methods, args.runs, args.budget, args.time_scale, args.jobs)
+    results = run_all(worlds, methods, seeds, args.budget, args.time_scale, args.jobs)
     print(table(results))
     return 0
 
