@@ -1,0 +1,41 @@
+"""Obstacle points accumulate across cycles; a newer navigation polygon clears those it saw as free."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from drivers.clock import FakeClock
+from mapping.types import MapUpdate, NavPolygon, Pose2D
+from robotd.config import load_config
+from robotd.cycle import Cycle
+
+SQUARE = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+
+
+def _cycle() -> Cycle:
+    return Cycle(load_config(None), FakeClock(), None, None, None, [], None,  # type: ignore[arg-type]
+                 lambda *a: None)  # fmt: skip
+
+
+def _update(x: float, obstacles: list[tuple[float, float]], unseen_within: float = 0.0) -> MapUpdate:
+    poly, obst = SQUARE + np.array([x, 0.0]), np.array(obstacles).reshape(-1, 2)
+    nav = NavPolygon(Pose2D(x, 0.0, 0.0), poly, obst, np.zeros((0, 2)), unseen_within)
+    return MapUpdate(navpoly=nav)
+
+
+def test_points_accumulate_and_a_later_polygon_clears_what_it_saw_free() -> None:
+    c = _cycle()
+    c._accumulate({"boticelli": _update(0.0, [(1.3, 0.0), (0.0, 1.3)])})
+    c._accumulate({"boticelli": _update(0.0, [(-1.3, 0.0)])})
+    assert len(c.obstacles) == 3  # they accumulate
+    # from x = 1.0 the robot sees (1.3, 0) as free floor (inside its polygon): a false point
+    c._accumulate({"boticelli": _update(1.0, [(2.3, 0.0)])})
+    kept = {tuple(np.round(p, 2)) for p in c.obstacles}
+    assert kept == {(0.0, 1.3), (-1.3, 0.0), (2.3, 0.0)}
+
+
+def test_nothing_is_cleared_within_the_blind_zone() -> None:
+    c = _cycle()
+    c._accumulate({"boticelli": _update(0.0, [(1.3, 0.0)])})  # the goal post, seen from afar
+    c._accumulate({"boticelli": _update(1.0, [], unseen_within=0.5)})  # now 0.3 m from it: blind
+    assert len(c.obstacles) == 1
