@@ -282,10 +282,10 @@ class Cycle:
         self.event("blocked_barrier", {"ahead": round(ahead, 3), "points": n})
 
     def _obstacles_now(self) -> np.ndarray:
-        """Accumulated obstacle points plus recent sonar echoes and barriers of blocked moves.
+        """Accumulated obstacle points plus the sonar grid's and the barriers of blocked moves.
 
-        Both are short-term memory (the grid's evidence fades): odometry drift shifts old ones, and
-        two drifted copies of a doorway's sides close it."""
+        The last two are short-term memory (the grid's evidence fades, barriers expire): odometry
+        drift shifts old ones, and two drifted copies of a doorway's sides close it."""
         self.barriers = [(k, p) for k, p in self.barriers if self.cycles - k < BARRIER_CYCLES]
         recent = [p for _, p in self.barriers] + ([self.sonar_points] if len(self.sonar_points) else [])
         return _dedup(np.vstack([self.obstacles, *recent]), 0.05) if recent else self.obstacles
