@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from mapping.navpoly import inside_polygon
+
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 BOOL = NDArray[np.bool_]
@@ -261,16 +263,7 @@ class RewardField:
 
 def points_in_polygon(xy: F64, polygon: F64) -> BOOL:
     """Even-odd test of points (N, 2) against a polygon (M, 2)."""
-    q = _as_points(xy)
-    poly = _as_points(polygon)
-    if len(poly) < 3 or len(q) == 0:
-        return np.zeros(len(q), dtype=bool)
-    x, y = q[:, 0:1], q[:, 1:2]
-    x1, y1 = poly[:, 0], poly[:, 1]
-    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
-    dy = np.where(y2 == y1, 1e-300, y2 - y1)
-    crosses = ((y1 > y) != (y2 > y)) & (x < (x2 - x1) * (y - y1) / dy + x1)
-    return np.asarray(np.count_nonzero(crosses, axis=1) % 2 == 1)
+    return inside_polygon(_as_points(xy), _as_points(polygon))
 
 
 @dataclass(frozen=True)

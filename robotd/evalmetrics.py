@@ -287,7 +287,7 @@ def _boticelli_figures(world: Any, result: dict[str, Any], rec: Any, robot_radiu
         ys = origin[1] + (np.arange(shape[0]) + 0.5) * res
         gx, gy = np.meshgrid(xs, ys)
         g = np.stack([gx.ravel(), gy.ravel()], 1)
-        inside = inside_polygon(g, poly).reshape(shape) if len(poly) >= 3 else np.zeros(shape, bool)
+        inside = inside_polygon(g, poly).reshape(shape)
         if np.any(inside & occ):
             contains += 1
         dist = cv2.distanceTransform((~occ).astype(np.uint8), cv2.DIST_L2, 5) * res
