@@ -7,6 +7,11 @@ obstacle is: the arc cells in front of a wall are free in the beams of later rea
 own cells stay on every arc. Placing the echo on the axis instead closed passages beside box
 corners (an oblique beam's echo comes from the corner, off its axis).
 
+An echo that a known object explains (the goal post, at a known place: its near side in the beam
+at the echo's range) puts no occupied arc: approaching the goal, the post sits at the edge of a
+side disc's beam, and cells between the post and a wall beside it stay at its range on every
+reading, so the arc would close the way to the goal. The free cone is kept.
+
 The grid is a window of fixed size in the odometry frame that moves with the robot. Evidence
 decays by `decay` per cycle: odometry drift shifts old evidence, and two drifted copies of a
 doorway's sides would close it.
@@ -41,6 +46,7 @@ class SonarGridParams:
     l_max: float = 3.0
     occupied: float = 1.0  # log-odds above which a cell is an obstacle (p ~ 0.73)
     decay: float = 0.9  # evidence kept per cycle
+    explained: float = 0.15  # [m] an echo this near a known object's range is that object's
     min_move: float = 0.05  # [m] a reading is used again only after the robot moved this much ...
     min_turn: float = math.radians(5.0)  # ... or turned this much (a standing robot repeats itself)
 
@@ -79,9 +85,11 @@ class SonarGrid:
 
     # --- evidence -------------------------------------------------------------------------------
     def add_reading(self, x: float, y: float, heading: float, sonar: Sequence[float | None],
-                    poses: Sequence[tuple[float, float, float]], robot_radius: float) -> bool:  # fmt: skip
+                    poses: Sequence[tuple[float, float, float]], robot_radius: float,
+                    known: Sequence[tuple[float, float, float]] = ()) -> bool:  # fmt: skip
         """One status report: the robot pose (odometry) and the ranges [m] of discs at robot-frame
-        `poses`. Returns whether it was used (the robot moved enough since the last one)."""
+        `poses`; `known` objects are circles (x, y, radius) whose echoes put no occupied arc.
+        Returns whether it was used (the robot moved enough since the last one)."""
         if self._last is not None:
             lx, ly, lh = self._last
             turn = abs(math.remainder(heading - lh, math.tau))
@@ -93,14 +101,24 @@ class SonarGrid:
         for r, (sx, sy, sa) in zip(sonar, poses, strict=False):
             if r is None or r <= 0.0:
                 continue
-            self._beam(x + c * sx - s * sy, y + s * sx + c * sy, heading + sa, r)
+            bx, by, ba = x + c * sx - s * sy, y + s * sx + c * sy, heading + sa
+            self._beam(bx, by, ba, r, occupied=not any(self._explains(k, bx, by, ba, r) for k in known))
         self._clear_body(x, y, robot_radius)
         return True
 
-    def _beam(self, bx: float, by: float, angle: float, r: float) -> None:
+    def _explains(self, obj: tuple[float, float, float], bx: float, by: float, angle: float, r: float) -> bool:
+        """The known circle `obj` is in the beam with its near side at the echo's range."""
+        ox, oy, rad = obj
+        d = math.hypot(ox - bx, oy - by)
+        if d <= rad or abs(d - rad - r) > self.p.explained:
+            return False
+        off = abs(math.remainder(math.atan2(oy - by, ox - bx) - angle, math.tau))
+        return off <= self.p.half_beam + math.asin(rad / d)
+
+    def _beam(self, bx: float, by: float, angle: float, r: float, occupied: bool = True) -> None:
         p = self.p
         res, n = p.resolution, self.logodds.shape[0]
-        echo = r <= p.max_range
+        echo = r <= p.max_range and occupied
         reach = min(r, p.max_range) + p.thickness
         # the cells of the cone's bounding box
         ends = [(bx, by)] + [(bx + reach * math.cos(angle + a), by + reach * math.sin(angle + a))

@@ -25,6 +25,7 @@ import numpy as np
 from drivers.clock import Clock
 from drivers.link import LinkState
 from mapping.camera import CameraMount, Intrinsics
+from mapping.goal_detect import GoalParams
 from mapping.navpoly import inside_polygon, seen_free
 from mapping.sonar_grid import SonarGrid
 from mapping.types import Feature, HeadPose, Look, MappingMethod, MapUpdate, OccupancyGrid, Pose2D, View
@@ -50,6 +51,7 @@ BARRIER_CYCLES = 10
 NO_WAY_EXPLORE = 2  # auto-mode cycles without a way to the goal before exploring for one
 FRONTIER_GIVE_UP = 3  # LOOKs taken within FRONTIER_REACH of a frontier point before it is given up
 FRONTIER_REACH = 0.6  # [m] (it lies behind something the robot cannot pass or see past)
+GOAL_POST_RADIUS = 0.5 * math.sqrt(2) * GoalParams().width  # [m] the goal post's footprint, a circle round its square
 GOAL_SNAP = 1.0  # [m] a goal post sighted this near a commanded goal is that goal
 LOOK_TIMEOUT = 60.0  # [s] a full 15-position PTU scan at real speeds stays well under this
 
@@ -246,10 +248,12 @@ class Cycle:
         if base is None or not base.sonar_poses:
             return np.zeros((0, 2))
         poses = base.sonar_poses
+        # the goal post explains its own echoes (its arc would close the way to it, see sonar_grid)
+        known = [(*self.goal, GOAL_POST_RADIUS)] if self.goal is not None else []
         self.sonar_grid.decay()
         while self._sonar_reports:
             x, y, h, ranges = self._sonar_reports.popleft()
-            self.sonar_grid.add_reading(x, y, h, ranges, poses, self.cfg.robot.radius)
+            self.sonar_grid.add_reading(x, y, h, ranges, poses, self.cfg.robot.radius, known)
         st = base.last_state
         if st is None:
             return np.zeros((0, 2))

@@ -84,6 +84,25 @@ def test_a_box_corner_seen_obliquely_leaves_the_passage_beside_it_open() -> None
     assert np.all(np.abs(pts[:, 1]) > 0.25)
 
 
+@pytest.mark.parametrize("known", [False, True])
+def test_the_known_goal_post_explains_its_echoes_and_leaves_the_way_to_it_open(known: bool) -> None:
+    # the office's goal corner: a 0.2 m post 0.4 m from a wall; the robot drives toward the gap
+    # between them, which keeps a cell of the gap at the post's range in a side disc's beam
+    post = _box(4.4, 4.4, 4.6, 4.6)
+    wall = [(5.0, 0.0, 5.0, 6.0)]
+    g = SonarGrid()
+    path = [(3.8 + 0.05 * k * math.cos(0.75), 3.38 + 0.05 * k * math.sin(0.75), 0.75) for k in range(9)]
+    for x, y, h in path:
+        g.add_reading(x, y, h, _readings(x, y, h, post + wall), RING, 0.25, [(4.5, 4.5, 0.1414)] if known else [])
+    pts = g.occupied_points(4.0, 3.7, 2.0)
+    gap = pts[(pts[:, 0] < 4.8) & (np.hypot(pts[:, 0] - 4.5, pts[:, 1] - 4.5) > 0.2)]
+    if known:
+        assert len(gap) == 0  # nothing between the post and the wall
+        assert np.count_nonzero(pts[:, 0] >= 4.85) >= 5  # the wall is still there
+    else:
+        assert len(gap) > 0  # what the post's echoes do on their own
+
+
 def test_a_standing_robot_does_not_count_one_reading_many_times() -> None:
     g = SonarGrid()
     wall = [(-1.0, 0.8, 4.0, 0.8)]
