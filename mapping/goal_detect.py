@@ -15,6 +15,11 @@ by 4 rows, at three column aspects (a face seen square-on, and narrower, as the 
    in phase, 2 to 5 check columns, and span the width of one post, 0.2 to 0.28 m at the range.
 3. Range from the check boundaries: the chequered columns, phase-aligned, give one square wave
    along the rows; its boundaries are followed up and down the post at sub-pixel precision.
+With a prior (the post is known to be within some radius of a point, e.g. a commanded goal or
+an earlier sighting) the search is only over the image columns that disc can project to and the
+check sizes its distances give (one pyramid step of margin each way); a disc out of view is not
+searched at all. The full search is for a goal not known yet.
+
 4. Geometry: the first and last boundaries found are n checks (0.1 n m) apart on a vertical face,
    so with the rays through them (camera pose and intrinsics, any tilt) the horizontal distance D
    to the faces follows from the elevation tangents, ``D = 0.1 n / (tan e_top - tan e_bottom)``; the
@@ -24,6 +29,7 @@ by 4 rows, at three column aspects (a face seen square-on, and narrower, as the 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -31,7 +37,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from mapping.camera import CameraPose, Intrinsics, pixel_rays
+from mapping.camera import CameraPose, Intrinsics, pixel_rays, project
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -52,6 +58,24 @@ class GoalParams:
     min_column_corr: float = 0.7  # a column is chequered above this (a single edge across the rows gets ~0.55)
     width_tol: float = 0.06  # [m] allowed beyond [width, width * sqrt 2]
     candidates: int = 6  # peaks verified, best first
+    height: float = 1.2  # [m] of the post (its columns in the image span its whole height)
+
+
+@dataclass(frozen=True, slots=True)
+class GoalPrior:
+    """The post's centre is within `radius` [m] of (x, y), in the frame of the camera pose."""
+
+    x: float
+    y: float
+    radius: float
+
+
+@dataclass(frozen=True, slots=True)
+class _Window:
+    u0: int  # image columns searched [u0, u1)
+    u1: int
+    check_lo: float  # check heights searched [px]
+    check_hi: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,13 +144,50 @@ def _peak_at(res: F32, k: float, aspect: float, tpl: F32, x: int, y: int) -> _Pe
     )
 
 
-def _candidates(gray: F32, params: GoalParams) -> list[_Peak]:
+def _window(prior: GoalPrior, pose: CameraPose, intr: Intrinsics, params: GoalParams) -> _Window | None:
+    """Where a post within the prior's disc can appear: columns and check sizes, or None (out of view)."""
+    reach = prior.radius + params.width / math.sqrt(2)  # the disc a post's footprint can reach
+    a = np.linspace(-math.pi, math.pi, 24, endpoint=False)
+    ring = np.column_stack([prior.x + reach * np.cos(a), prior.y + reach * np.sin(a)])
+    ring = np.vstack([ring, [[prior.x, prior.y]]])
+    # one check (a vertical `check` of the post) at its bottom, middle and top, over the disc
+    zs = np.linspace(0.0, params.height - params.check, 3)
+    lo = np.vstack([np.column_stack([ring, np.full(len(ring), z)]) for z in zs])
+    hi = lo + np.array([0.0, 0.0, params.check])
+    uv_lo, f_lo = project(lo, pose, intr)
+    uv_hi, f_hi = project(hi, pose, intr)
+    front = f_lo & f_hi
+    if not front.any():
+        return None
+    cam = pose.position
+    if math.hypot(prior.x - cam[0], prior.y - cam[1]) <= reach or not front.all():
+        u0, u1 = 0, intr.width  # the camera is in or beside the disc: any column
+    else:
+        u0, u1 = math.floor(uv_lo[:, 0].min()), math.ceil(uv_lo[:, 0].max()) + 1
+    margin = 4 * params.template_check_px  # the template's half width at the largest aspect, and some
+    u0, u1 = max(0, u0 - margin), min(intr.width, u1 + margin)
+    if u1 - u0 < 2 * margin:
+        return None
+    px = np.abs(uv_hi[front, 1] - uv_lo[front, 1])
+    return _Window(u0, u1, float(px.min()) / params.scale_step, float(px.max()) * params.scale_step)
+
+
+def _candidates(gray: F32, params: GoalParams, window: _Window | None = None) -> list[_Peak]:
     """The best peak per (scale, aspect), merged over nearby scales, best first."""
+    u0 = 0
+    if window is not None:
+        u0 = window.u0
+        gray = np.ascontiguousarray(gray[:, window.u0 : window.u1])
     t = params.template_check_px
     h = gray.shape[0]
+    min_px = params.min_check_px
     max_px = params.max_check_px or h / (params.rows + 1)
-    n = max(1, math.ceil(math.log(max_px / params.min_check_px) / math.log(params.scale_step)) + 1)
-    checks = params.min_check_px * params.scale_step ** np.arange(n)
+    if window is not None:
+        min_px, max_px = max(min_px, window.check_lo), min(max_px, window.check_hi)
+        if max_px < min_px:
+            return []
+    n = max(1, math.ceil(math.log(max_px / min_px) / math.log(params.scale_step)) + 1)
+    checks = min_px * params.scale_step ** np.arange(n)
     peaks: list[_Peak] = []
     tpls = [(aspect, _template(t, aspect, params.rows)) for aspect in params.aspects]
     level, k_level = gray, 1.0
@@ -148,6 +209,8 @@ def _candidates(gray: F32, params: GoalParams) -> list[_Peak]:
             if res[y, x] >= params.min_score:
                 peaks.append(_peak_at(res, k_eff, aspect, tpl, int(x), int(y)))
     peaks.sort(key=lambda p: -p.score)
+    if u0:
+        peaks = [dataclasses.replace(p, u=p.u + u0) for p in peaks]
     kept: list[_Peak] = []
     for p in peaks:  # one per place: the best scale and aspect there
         if all(math.hypot(p.u - q.u, p.v - q.v) > 0.5 * (q.bottom - q.top) for q in kept):
@@ -316,14 +379,20 @@ def detect_goal(
     intrinsics: Intrinsics,
     pose: CameraPose,
     params: GoalParams | None = None,
+    prior: GoalPrior | None = None,
 ) -> GoalSighting | None:
-    """The goal post in a BGR frame taken from `pose`, or None; positions in `pose`'s frame."""
+    """The goal post in a BGR frame taken from `pose`, or None; positions in `pose`'s frame.
+    With a `prior`, only where a post within its disc can appear is searched."""
     params = params or GoalParams()
     if image.shape[:2] != (intrinsics.height, intrinsics.width):
         intrinsics = intrinsics.scaled(image.shape[1], image.shape[0])
+    window = None
+    if prior is not None:
+        window = _window(prior, pose, intrinsics, params)
+        if window is None:
+            return None
     gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32)
-    chroma: NDArray[np.int16] | None = None
-    for p in _candidates(gray, params):
+    for p in _candidates(gray, params, window):
         p = _refine_scale(gray, p, params)
         if p.score < params.min_score:
             continue
@@ -335,9 +404,9 @@ def detect_goal(
         left, right = span
         if not _alternates(corr, x0, span, (p.bottom - p.top) / params.rows, params):
             continue
-        if chroma is None:  # both the black and the white checks are grey: others are coloured
-            chroma = (image.max(axis=2).astype(np.int16) - image.min(axis=2)).astype(np.int16)
-        patch = chroma[top:bottom, max(int(left), 0) : math.ceil(right)]
+        # both the black and the white checks are grey: others are coloured
+        rgb = image[top:bottom, max(int(left), 0) : math.ceil(right)]
+        patch = rgb.max(axis=2).astype(np.int16) - rgb.min(axis=2)
         if patch.size == 0 or float(np.percentile(patch, 75)) > params.max_chroma:
             continue
         u = 0.5 * (left + right)

@@ -25,7 +25,7 @@ import numpy as np
 from drivers.clock import Clock
 from drivers.link import LinkState
 from mapping.camera import CameraMount, Intrinsics
-from mapping.goal_detect import GoalParams
+from mapping.goal_detect import GoalParams, GoalPrior, detect_goal
 from mapping.navpoly import inside_polygon, seen_free
 from mapping.sonar_grid import SonarGrid
 from mapping.types import Feature, HeadPose, Look, MappingMethod, MapUpdate, OccupancyGrid, Pose2D, View
@@ -304,11 +304,14 @@ class Cycle:
         """Template-match the goal post. A sighting sets the goal when none was commanded; near a
         commanded goal (within GOAL_SNAP) it refines it: the commanded point carries the odometry
         drift of the whole run, a sighting only the drift since it was taken."""
-        from mapping.goal_detect import detect_goal
-
+        # a commanded goal is only sought where a sighting would count (within GOAL_SNAP of it):
+        # a fraction of the columns and scales of the whole search
+        prior = None
+        if self.goal_source == "command" and self.goal_commanded is not None:
+            prior = GoalPrior(*self.goal_commanded, GOAL_SNAP)
         views = look.views if len(look.views) <= 2 else look.views[::2]  # one frame of each stereo pair
         for v in views:
-            s = detect_goal(v.image, v.intrinsics, v.camera_pose())
+            s = detect_goal(v.image, v.intrinsics, v.camera_pose(), prior=prior)
             if s is None:
                 continue
             self.goal_sightings.append((s.x, s.y))

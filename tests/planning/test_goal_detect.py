@@ -13,7 +13,7 @@ import yaml
 from drivers.sim.render import Renderer
 from drivers.sim.world import World, parse_world
 from mapping.camera import CameraMount, CameraPose, Intrinsics, camera_pose
-from mapping.goal_detect import GoalSighting, detect_goal
+from mapping.goal_detect import GoalPrior, GoalSighting, detect_goal
 
 INTR = Intrinsics.from_fov(640, 480, math.radians(60))
 SMALL = INTR.scaled(320, 240)  # for the negatives: the same camera, a quarter of the pixels
@@ -94,6 +94,26 @@ def test_tilted_and_panned_head(goal_renderer: Renderer) -> None:
     assert s is not None
     d_range, d_bear, d_pos = errors(s, pose)
     assert abs(d_range) < 0.08 and abs(d_bear) < 1.0 and d_pos < 0.1
+
+
+@pytest.mark.parametrize("rng", [1.5, 4.0, 10.0])
+def test_a_prior_finds_the_same_post_and_nothing_outside_its_disc(goal_renderer: Renderer, rng: float) -> None:
+    for around, bearing in [(0.0, 22.0), (40.0, -22.0)]:
+        pose = view_of_origin(rng, around, bearing)
+        img = goal_renderer.render(pose)
+        full = detect_goal(img, INTR, pose)
+        assert full is not None
+        # a commanded goal 0.6 m off, searched within 1 m of it: the same sighting
+        near = detect_goal(img, INTR, pose, prior=GoalPrior(0.4, -0.45, 1.0))
+        assert near is not None and math.hypot(near.x - full.x, near.y - full.y) < 0.02
+        # a disc 2 m to the side of the post: its columns and scales hold no post
+        a = math.radians(around)
+        assert detect_goal(img, INTR, pose, prior=GoalPrior(-2.0 * math.sin(a), 2.0 * math.cos(a), 0.5)) is None
+
+
+def test_a_prior_behind_the_camera_is_not_searched(goal_renderer: Renderer) -> None:
+    pose = view_of_origin(3.0, 0.0, 0.0)  # camera at (-3.1, 0) looking along +x at the post
+    assert detect_goal(goal_renderer.render(pose), INTR, pose, prior=GoalPrior(-6.0, 0.0, 1.0)) is None
 
 
 def test_half_resolution_frames_use_scaled_intrinsics(goal_renderer: Renderer) -> None:
