@@ -12,6 +12,15 @@ at the echo's range) puts no occupied arc: approaching the goal, the post sits a
 side disc's beam, and cells between the post and a wall beside it stay at its range on every
 reading, so the arc would close the way to the goal. The free cone is kept.
 
+An arc is as wide as the beam at its range (0.44 m per metre): two objects at about the same
+range in one beam (a box corner and a cabinet beside a passage) put a false arc across the gap
+between them. So a cell is an obstacle only once an arc placed it from within `trusted_range`,
+where arcs are narrow; a cell only ever hit from farther is kept as evidence, not an obstacle.
+The test is on where a cell was seen from, not on where the robot is now: with a cut at a
+distance from the robot instead, such a cell came and went as the robot stepped back and forth
+across the cut, and the planner with it (an explore run in the office swung between two
+positions for 30 cycles).
+
 The grid is a window of fixed size in the odometry frame that moves with the robot. Evidence
 decays by `decay` per cycle: odometry drift shifts old evidence, and two drifted copies of a
 doorway's sides would close it.
@@ -46,6 +55,7 @@ class SonarGridParams:
     l_max: float = 3.0
     occupied: float = 1.0  # log-odds above which a cell is an obstacle (p ~ 0.73)
     decay: float = 0.9  # evidence kept per cycle
+    trusted_range: float = 1.5  # [m] a cell is an obstacle once an arc this near placed it (see above)
     explained: float = 0.15  # [m] an echo this near a known object's range is that object's
     min_move: float = 0.05  # [m] a reading is used again only after the robot moved this much ...
     min_turn: float = math.radians(5.0)  # ... or turned this much (a standing robot repeats itself)
@@ -65,6 +75,7 @@ class SonarGrid:
         self.p = params or SonarGridParams()
         n = round(self.p.size / self.p.resolution)
         self.logodds = np.zeros((n, n), np.float32)
+        self.placed_from = np.full((n, n), np.inf, np.float32)  # nearest range an arc put the cell at [m]
         self.origin = np.array([-self.p.size / 2, -self.p.size / 2])
         self._last: tuple[float, float, float] | None = None
 
@@ -76,11 +87,16 @@ class SonarGrid:
         if lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1]:
             return
         shift = np.round((np.array([x, y]) - self.p.size / 2 - self.origin) / res).astype(int)  # (dx, dy) cells
-        moved = np.zeros_like(self.logodds)
         dx, dy = int(shift[0]), int(shift[1])
-        src = self.logodds[max(0, dy) : n + min(0, dy), max(0, dx) : n + min(0, dx)]
-        moved[max(0, -dy) : max(0, -dy) + src.shape[0], max(0, -dx) : max(0, -dx) + src.shape[1]] = src
-        self.logodds = moved
+
+        def moved(a: NDArray[np.float32], fill: float) -> NDArray[np.float32]:
+            out = np.full_like(a, fill)
+            src = a[max(0, dy) : n + min(0, dy), max(0, dx) : n + min(0, dx)]
+            out[max(0, -dy) : max(0, -dy) + src.shape[0], max(0, -dx) : max(0, -dx) + src.shape[1]] = src
+            return out
+
+        self.logodds = moved(self.logodds, 0.0)
+        self.placed_from = moved(self.placed_from, np.inf)
         self.origin = self.origin + shift * res
 
     # --- evidence -------------------------------------------------------------------------------
@@ -144,7 +160,11 @@ class SonarGrid:
             arc = cone & (d >= near) & (d <= r + p.thickness)
             width = 2.0 * r * math.tan(p.half_beam)
             block[arc] += p.l_occ * min(1.0, 2.0 * p.arc_ref / max(width, 1e-6))
+            placed = self.placed_from[j0:j1, i0:i1]
+            placed[arc] = np.minimum(placed[arc], r)
         np.clip(block, p.l_min, p.l_max, out=block)
+        # a cell the evidence now calls free is forgotten as placed
+        self.placed_from[j0:j1, i0:i1][free & (block <= 0.0)] = np.inf
 
     def _clear_body(self, x: float, y: float, radius: float) -> None:
         """The robot stands here: its footprint is free."""
@@ -166,8 +186,9 @@ class SonarGrid:
         self.logodds *= self.p.decay
 
     def occupied_points(self, x: float, y: float, within: float) -> F64:
-        """Centres [m] of the occupied cells within `within` of (x, y)."""
-        jj, ii = np.nonzero(self.logodds > self.p.occupied)
+        """Centres [m] of the occupied cells within `within` of (x, y), placed from within
+        `trusted_range`."""
+        jj, ii = np.nonzero((self.logodds > self.p.occupied) & (self.placed_from <= self.p.trusted_range))
         if len(jj) == 0:
             return np.zeros((0, 2))
         pts = self.origin + (np.column_stack([ii, jj]) + 0.5) * self.p.resolution

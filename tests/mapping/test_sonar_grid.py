@@ -103,6 +103,20 @@ def test_the_known_goal_post_explains_its_echoes_and_leaves_the_way_to_it_open(k
         assert len(gap) > 0  # what the post's echoes do on their own
 
 
+def test_an_arc_from_far_is_evidence_until_one_from_near_places_it_and_then_it_stays() -> None:
+    wall = [(3.0, -2.0, 3.0, 2.0)]  # ahead of a drive along y = 0
+    g = SonarGrid()
+    _drive(g, [(0.05 * k, 0.0, 0.0) for k in range(20)], wall)  # ranges 2.0-2.8 m: arcs 0.9-1.2 m wide
+    assert g.logodds.max() > SonarGridParams().occupied  # the evidence is there ...
+    assert len(g.occupied_points(1.0, 0.0, 3.0)) == 0  # ... but not placed well enough for an obstacle
+    _drive(g, [(1.0 + 0.05 * k, 0.0, 0.0) for k in range(12)], wall)  # to 1.25 m from the wall
+    ahead = g.occupied_points(1.5, 0.0, 3.0)
+    assert len(ahead) and np.all(np.abs(ahead[:, 0] - 3.0) <= 0.1)
+    # stepping back does not lose it (the planner's world does not depend on where the robot stands)
+    _drive(g, [(1.55 - 0.05 * k, 0.0, 0.0) for k in range(8)], [])
+    assert len(g.occupied_points(1.5, 0.0, 3.0)) == len(ahead)
+
+
 def test_a_standing_robot_does_not_count_one_reading_many_times() -> None:
     g = SonarGrid()
     wall = [(-1.0, 0.8, 4.0, 0.8)]
