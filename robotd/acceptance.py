@@ -62,6 +62,8 @@ class RunResult:
     reason: str = ""
     events: dict[str, int] = field(default_factory=dict)  # how often each daemon event fired
     plans: dict[str, int] = field(default_factory=dict)  # how often each plan reason came (why a run failed)
+    # per cycle: true pose after the drive (x, y [m], heading [deg]), plan reason, target (odometry) or None
+    track: list[list[Any]] = field(default_factory=list)
 
 
 async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, time_scale: float,
@@ -97,10 +99,15 @@ async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, ti
     daemon.event = event  # type: ignore[method-assign]
 
     reasons: list[str] = []
+    track: list[list[Any]] = []
 
     def record(rec: CycleRecord) -> None:
         if rec.plan is not None:
             reasons.append(rec.plan.reason.split(" (")[0])
+        t, p = rec.truth, rec.plan
+        target = [round(v, 3) for v in p.target] if p is not None and p.target is not None else None
+        if t is not None:
+            track.append([round(t[0], 3), round(t[1], 3), round(math.degrees(t[2]), 1), p.reason if p else "", target])
         if on_record is not None:
             on_record(rec)
 
@@ -149,7 +156,7 @@ async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, ti
     counts = {k: events.count(k) for k in sorted(set(events))}
     plans = {k: reasons.count(k) for k in sorted(set(reasons))}
     return RunResult(world, method, seed, gap <= SUCCESS_GAP, gap, collisions, cycles, sim_time,
-                     time.monotonic() - t0, reason, counts, plans)  # fmt: skip
+                     time.monotonic() - t0, reason, counts, plans, track)  # fmt: skip
 
 
 def reachable_free(world: Any, radius: float, res: float) -> tuple[np.ndarray, tuple[float, float]]:
@@ -351,6 +358,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log-level", default="error", choices=["debug", "info", "warning", "error"])
     ap.add_argument("--explore", action="store_true", help="explore mode: seen share of the reachable free area")
     ap.add_argument("--jobs", type=int, default=1, help="runs at once (each in its own process)")
+    ap.add_argument("--failures", type=Path, help="failed runs with their per-cycle track (JSON lines)")
     ap.add_argument("--one", metavar="WORLD,METHOD,SEED", help=argparse.SUPPRESS)  # a child of --jobs
     args = ap.parse_args(argv)
     from robotd.logs import setup_logging
@@ -378,6 +386,14 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     results = run_all(worlds, methods, seeds, args.budget, args.time_scale, args.jobs)
     print(table(results))
+    if args.failures is not None:
+        import dataclasses
+        import json
+
+        with args.failures.open("w") as f:
+            for r in results:
+                if not (r.reached and r.collisions == 0):
+                    f.write(json.dumps(dataclasses.asdict(r)) + "\n")
     return 0
 
 
