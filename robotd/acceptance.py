@@ -36,11 +36,16 @@ SONAR_STANDOFF = 0.18  # [m] the gap to the post at which the sonar veto stops a
 def goal_tolerance(radius: float, sonar: bool = True) -> float:
     """Centre distance to the goal point at which the planner calls the goal reached [m].
 
-    The planner aims at the middle of the gaps the robot can end at: from the closest it can get
-    (the sonar veto's standoff; without sonar, touching) to the success gap, so that the
-    odometry drift left in the goal's position has room on either side."""
-    closest = SONAR_STANDOFF if sonar else 0.0
-    return GOAL_HALF_SIZE + radius + (closest + SUCCESS_GAP) / 2
+    The goal point carries the odometry drift left in it. With sonar the planner aims just outside
+    the veto's standoff: drift that puts the goal nearer than it is then has the most room (the
+    robot stops short, up to 0.1 m, still within the success gap), and drift the other way ends
+    with the sonar holding the robot at the standoff, "as close as the sonar allows" within
+    `goal_blocked_reach` (aiming at the middle of the two gaps, as before, left 6 cm for the
+    first: a cluttered run stopped 0.31 m off). Without sonar nothing stops the robot at the post:
+    the middle of touching and the success gap."""
+    if sonar:
+        return GOAL_HALF_SIZE + radius + SONAR_STANDOFF + 0.02
+    return GOAL_HALF_SIZE + radius + SUCCESS_GAP / 2
 
 
 def goal_blocked_reach(radius: float) -> float:
