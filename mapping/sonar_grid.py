@@ -35,6 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mapping.types import OccupancyGrid
+
 F64 = NDArray[np.float64]
 
 
@@ -184,6 +186,22 @@ class SonarGrid:
     def decay(self) -> None:
         """One cycle passed: old evidence counts less."""
         self.logodds *= self.p.decay
+
+    def snapshot(self) -> tuple[NDArray[np.float32], NDArray[np.float32], tuple[float, float]]:
+        """Copies of the evidence, where each cell was placed from, and the origin: for `occupancy`
+        off the thread that updates the grid."""
+        return self.logodds.copy(), self.placed_from.copy(), (float(self.origin[0]), float(self.origin[1]))
+
+    def occupancy(self, snap: tuple[NDArray[np.float32], NDArray[np.float32], tuple[float, float]] | None = None
+                  ) -> OccupancyGrid:  # fmt: skip
+        """The grid as probabilities (0.5 unknown); a cell not yet placed from near enough to be an
+        obstacle is capped at 0.6, below a map's usual occupied threshold (evidence, not an obstacle)."""
+        logodds, placed, origin = snap or self.snapshot()
+        prob = 1.0 / (1.0 + np.exp(-logodds))
+        cap = 0.6
+        untrusted = placed > self.p.trusted_range
+        prob[untrusted] = np.minimum(prob[untrusted], cap)
+        return OccupancyGrid(prob.astype(np.float32), self.p.resolution, origin)
 
     def occupied_points(self, x: float, y: float, within: float) -> F64:
         """Centres [m] of the occupied cells within `within` of (x, y), placed from within

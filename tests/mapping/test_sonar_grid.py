@@ -109,9 +109,16 @@ def test_an_arc_from_far_is_evidence_until_one_from_near_places_it_and_then_it_s
     _drive(g, [(0.05 * k, 0.0, 0.0) for k in range(20)], wall)  # ranges 2.0-2.8 m: arcs 0.9-1.2 m wide
     assert g.logodds.max() > SonarGridParams().occupied  # the evidence is there ...
     assert len(g.occupied_points(1.0, 0.0, 3.0)) == 0  # ... but not placed well enough for an obstacle
+    assert g.occupancy().prob.max() <= 0.6  # and the published map does not call it one either
     _drive(g, [(1.0 + 0.05 * k, 0.0, 0.0) for k in range(12)], wall)  # to 1.25 m from the wall
     ahead = g.occupied_points(1.5, 0.0, 3.0)
     assert len(ahead) and np.all(np.abs(ahead[:, 0] - 3.0) <= 0.1)
+    occ = g.occupancy()
+    assert occ.prob.shape == g.logodds.shape and occ.resolution == 0.05
+    xs, ys = occ.cell_centres()
+    wall = occ.prob > 0.65
+    assert np.count_nonzero(wall) >= len(ahead) and np.all(np.abs(xs[wall] - 3.0) <= 0.1)
+    assert occ.prob[(np.abs(ys) < 0.1) & (xs > 1.5) & (xs < 2.5)].max() < 0.5  # the floor before it is free
     # stepping back does not lose it (the planner's world does not depend on where the robot stands)
     _drive(g, [(1.55 - 0.05 * k, 0.0, 0.0) for k in range(8)], [])
     assert len(g.occupied_points(1.5, 0.0, 3.0)) == len(ahead)

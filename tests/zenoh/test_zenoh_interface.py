@@ -218,7 +218,8 @@ def test_every_key_decodes_from_the_docs(mapping_robot: tuple[Proc, Client], tmp
     c.put("mode", {"mode": "auto"})
     c.wait(lambda: c.last("plan"), 20)
     c.wait(lambda: abs(c.json("state/ptu")["pan"] - 0.3) < 0.01, 10)  # type: ignore[index]
-    c.wait(lambda: c.last("map/grid/edges") and c.last("map/grid/focus") and c.last("camera/jpeg"), 10)
+    c.wait(lambda: c.last("map/grid/edges") and c.last("map/grid/focus") and c.last("camera/jpeg")
+           and c.last("map/sonar"), 10)  # fmt: skip
 
     with c.lock:
         keys = sorted(c.samples)
@@ -318,6 +319,12 @@ def test_every_key_decodes_from_the_docs(mapping_robot: tuple[Proc, Client], tmp
         _, grid = decode_grid(data, f"map/grid/{m}")
         known += int(np.count_nonzero(grid != 205))
     assert known > 0, "some cells are known"
+    # --- map/sonar: the Pioneer's sonar grid, same encoding
+    data = c.last("map/sonar")
+    assert data is not None
+    meta, sonar = decode_grid(data, "map/sonar")
+    assert meta["resolution"] == 0.05 and sonar.shape == (240, 240)
+    assert np.count_nonzero(sonar < 205) > 0, "the sonar saw free floor"
     # --- map/features/<method>
     feats = c.json("map/features/edges")
     assert feats is not None and feats["schema"] == 1 and feats["frame"] == "odom" and feats["features"]
