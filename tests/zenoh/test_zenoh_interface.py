@@ -26,7 +26,7 @@ from tests.hil.conftest import Proc
 ROOT = Path(__file__).resolve().parents[2]
 NUM = (int, float)
 DOCUMENTED = re.compile(
-    r"^(state/(pose|status|ptu|cycle)|events|camera/jpeg|plan|map/path"
+    r"^(state/(pose|status|ptu|cycle)|events|camera/jpeg|plan|map/path|map/sonar"
     r"|map/(grid|features|navpoly|depth)/[A-Za-z0-9_-]+)$"
 )
 
