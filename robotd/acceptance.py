@@ -36,15 +36,14 @@ SONAR_STANDOFF = 0.18  # [m] the gap to the post at which the sonar veto stops a
 def goal_tolerance(radius: float, sonar: bool = True) -> float:
     """Centre distance to the goal point at which the planner calls the goal reached [m].
 
-    The goal point carries the odometry drift left in it. With sonar the planner aims just outside
-    the veto's standoff: drift that puts the goal nearer than it is then has the most room (the
-    robot stops short, up to 0.1 m, still within the success gap), and drift the other way ends
-    with the sonar holding the robot at the standoff, "as close as the sonar allows" within
-    `goal_blocked_reach` (aiming at the middle of the two gaps, as before, left 6 cm for the
-    first: a cluttered run stopped 0.31 m off). Without sonar nothing stops the robot at the post:
-    the middle of touching and the success gap."""
+    The goal point carries the odometry drift left in it. With sonar the planner aims inside the
+    veto's standoff, so the robot drives on until the sonar holds it at the post; the echo then
+    places the goal along the line of sight (robotd.cycle `_goal_by_sonar`) and the goal is
+    reached "as close as the sonar allows". Aiming outside the standoff, a run whose goal point
+    lay 0.1 m nearer than the post stopped 0.30 m off. Without sonar nothing stops the robot at
+    the post: the middle of touching and the success gap."""
     if sonar:
-        return GOAL_HALF_SIZE + radius + SONAR_STANDOFF + 0.02
+        return GOAL_HALF_SIZE + radius + SONAR_STANDOFF - 0.05
     return GOAL_HALF_SIZE + radius + SUCCESS_GAP / 2
 
 

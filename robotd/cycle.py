@@ -53,6 +53,7 @@ FRONTIER_GIVE_UP = 3  # LOOKs taken within FRONTIER_REACH of a frontier point be
 FRONTIER_REACH = 0.6  # [m] (it lies behind something the robot cannot pass or see past)
 GOAL_POST_RADIUS = 0.5 * math.sqrt(2) * GoalParams().width  # [m] the goal post's footprint, a circle round its square
 GOAL_SNAP = 1.0  # [m] a goal post sighted this near a commanded goal is that goal
+SONAR_GOAL_SNAP = 0.3  # [m] an echo this near where the goal post's face should be is the post
 LOOK_TIMEOUT = 60.0  # [s] a full 15-position PTU scan at real speeds stays well under this
 
 
@@ -286,6 +287,27 @@ class Cycle:
         pts = np.column_stack([st.x + c * ahead - s * lat, st.y + s * ahead + c * lat])
         self.barriers.append((self.cycles, pts))
         self.event("blocked_barrier", {"ahead": round(ahead, 3), "points": n})
+        self._goal_by_sonar(st.x, st.y, st.heading, ahead)
+
+    def _goal_by_sonar(self, x: float, y: float, heading: float, ahead: float) -> None:
+        """Blocked facing the goal, with the echo where the goal post's near face should be (within
+        SONAR_GOAL_SNAP): the echo is the post, and its range puts the goal along the line of sight,
+        which carries the odometry drift of the whole run (the lateral place is kept: a sonar places
+        an echo only roughly across its beam). The planner then finds the goal reached as close as
+        the sonar allows, where the drift would have kept it pushing (or stopped it short)."""
+        if self.goal is None:
+            return
+        c, s = math.cos(heading), math.sin(heading)
+        dx, dy = self.goal[0] - x, self.goal[1] - y
+        fwd, lat = c * dx + s * dy, -s * dx + c * dy
+        half = 0.5 * GoalParams().width
+        if fwd <= 0 or abs(lat) > half + self.cfg.robot.radius or abs(fwd - half - ahead) > SONAR_GOAL_SNAP:
+            return
+        fwd = ahead + half
+        self.goal = (x + c * fwd - s * lat, y + s * fwd + c * lat)
+        self.event(
+            "goal_by_sonar", {"x": round(self.goal[0], 3), "y": round(self.goal[1], 3), "range": round(ahead, 3)}
+        )
 
     def _obstacles_now(self) -> np.ndarray:
         """Accumulated obstacle points plus the sonar grid's and the barriers of blocked moves.

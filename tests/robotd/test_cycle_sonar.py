@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import pytest
 
 from drivers.arcos.params import params_for
 from drivers.base import BaseState
@@ -64,3 +65,19 @@ def test_a_base_without_sonar_gives_no_points() -> None:
                   lambda *a: None)  # fmt: skip
     base.report(BaseState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 13.0, True, False))
     assert len(cycle._sonar_obstacles()) == 0
+
+
+def test_an_echo_where_the_goal_post_should_be_places_the_goal_along_the_line_of_sight() -> None:
+    base = ReportingBase(params_for("p2dx").sonar_poses())
+    cycle = Cycle(load_config(None), FakeClock(), Devices(base), None, None, [], None,  # type: ignore[arg-type]
+                  lambda *a: None)  # fmt: skip
+    cycle.set_goal(2.0, 0.05)  # by odometry; the post's face is really 0.65 m ahead of the robot
+    cycle._goal_by_sonar(1.0, 0.0, 0.0, 0.65)
+    assert cycle.goal == pytest.approx((1.75, 0.05))  # face + half the post, the lateral place kept
+    # an echo far from where the post should be is something else; a goal off the corridor is not ahead
+    cycle.set_goal(2.0, 0.05)
+    cycle._goal_by_sonar(1.0, 0.0, 0.0, 0.4)
+    assert cycle.goal == (2.0, 0.05)
+    cycle.set_goal(2.0, 0.9)
+    cycle._goal_by_sonar(1.0, 0.0, 0.0, 0.85)
+    assert cycle.goal == (2.0, 0.9)
