@@ -60,6 +60,14 @@ class PlannerParams:
     # clearance but get no repelling cone, which would cancel the goal's pull.
     goal_post_radius: float = 0.45  # [m]
     use_viewpoints: bool = True
+    # Explore: the attractor the last plan headed for (nearest the end of its path) keeps this
+    # weight while it lasts (an attractor within commit_match of it) and the robot is not at it
+    # (commit_release). Re-planned from scratch, a robot between two attractors swung between them
+    # when a step toward one showed it something that made the other look better: in the office
+    # it went 0.3 m back and forth for 40 cycles (the departure from the paper's pure re-solve).
+    commit_gain: float = 3.0
+    commit_match: float = 0.3  # [m] frontier points move a little as the frontier grows
+    commit_release: float = 0.4  # [m]
     occupied_spacing: float = 0.1  # [m] occupied grid cells thinned to this for the cones
     warm_start: bool = True  # ALN: start from the previous solve
     rewards: RewardParams = field(default_factory=RewardParams)
@@ -94,6 +102,7 @@ class BoticelliPlanner:
         self.name = f"boticelli-{kind}"
         self._visited = np.zeros((0, 2))
         self._last_aln: ALN | None = None
+        self._pursued: F64 | None = None  # explore: the attractor the last plan headed for
 
     # --- the scene ------------------------------------------------------------------------------
     def _scene(self, inp: PlanInput) -> _Scene:
@@ -123,6 +132,7 @@ class BoticelliPlanner:
             if views:
                 expl = np.vstack([expl, [[v.x, v.y] for v in views]])
                 weights = np.concatenate([weights, [v.weight for v in views]])
+            weights = self._committed(expl, weights, (inp.pose.x, inp.pose.y))
             rewards = RewardField(rp, cone_pts, expl, weights, None)
         else:
             gxy = np.asarray(inp.goal, np.float64)
@@ -130,6 +140,30 @@ class BoticelliPlanner:
                 cone_pts = cone_pts[np.hypot(*(cone_pts - gxy).T) > p.goal_post_radius]
             rewards = RewardField(rp, cone_pts, np.zeros((0, 2)), None, inp.goal)
         return _Scene(rewards, limits, views, explore)
+
+    def _committed(self, attractors: F64, weights: F64, here: tuple[float, float]) -> F64:
+        """The weights with the pursued attractor's raised, while it lasts and is not reached."""
+        p, q = self.params, self._pursued
+        if q is None or not len(attractors) or math.hypot(q[0] - here[0], q[1] - here[1]) <= p.commit_release:
+            self._pursued = None
+            return weights
+        d = np.hypot(attractors[:, 0] - q[0], attractors[:, 1] - q[1])
+        k = int(np.argmin(d))
+        if d[k] > p.commit_match:
+            self._pursued = None
+            return weights
+        out = weights.copy()
+        out[k] *= p.commit_gain
+        return out
+
+    def _pursue(self, scene: _Scene, path: F64) -> None:
+        """Explore: remember the attractor nearest the end of the path the robot sets off on."""
+        att = scene.rewards.attractors
+        if not scene.explore or not len(att) or not len(path):
+            self._pursued = None
+            return
+        end = path[-1]
+        self._pursued = att[int(np.argmin(np.hypot(att[:, 0] - end[0], att[:, 1] - end[1])))].copy()
 
     def _box(self, inp: PlanInput, scene: _Scene) -> GridSpec:
         """The known area: robot, goal, attractors and obstacles plus a margin; the resolution
@@ -216,6 +250,7 @@ class BoticelliPlanner:
 
         path = rollout(value, reward, adm_path, here, p.policy, p.gamma, stop)
         target = choose_target(path, adm_step, inp.max_step, p.policy.min_step)
+        self._pursue(scene, path if target is not None else np.zeros((0, 2)))
         t4 = time.perf_counter()
         v_here = float(value(here[None, :])[0])
         info.update(

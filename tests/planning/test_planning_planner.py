@@ -311,3 +311,22 @@ def test_never_a_target_inside_an_obstacle(seed: int, n_clusters: int, explore: 
         from planning.rewards import points_in_polygon
 
         assert points_in_polygon(seg[1:], nav.polygon).all()
+
+
+def test_explore_keeps_heading_for_the_attractor_it_set_off_for() -> None:
+    """Two frontier points 2 m north and south; the robot sets off north, and a step later sees a
+    narrow (passable) gap in a wall on the way. Re-planned from scratch it would swing back south
+    (and next cycle north again); the planner keeps the attractor it set off for."""
+    att = np.array([[0.0, 2.0], [0.0, -2.0]])
+    wall = np.array([[x, 1.0] for x in np.arange(-1.5, 1.5, 0.05) if abs(x) > 0.3])
+
+    def explore(y: float, obst: np.ndarray) -> PlanInput:
+        return inp(Pose2D(0.0, y, 0.0), None, obst, mode="explore", exploration_points=att, max_step=0.3)
+
+    pl = BoticelliPlanner(PlannerParams())
+    first = pl.plan(explore(0.05, np.zeros((0, 2))))
+    assert first.target is not None and first.target[1] > 0.3
+    later = pl.plan(explore(0.35, wall))
+    assert later.target is not None and later.target[1] > 0.6  # on north, toward the gap
+    fresh = BoticelliPlanner(PlannerParams()).plan(explore(0.35, wall))
+    assert fresh.target is not None and fresh.target[1] < 0.35  # what the commitment prevents
