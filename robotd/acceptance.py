@@ -196,10 +196,15 @@ async def run_explore(world: str, method: str, seed: int, *, budget_cycles: int,
 
     world_path = Path("config/worlds") / f"{world}.yaml"
     w = load_world(world_path)
+    # the world's bounds, in the odometry frame: worlds open beyond a door are explored within them
+    fr = Frame2D(w.start.x, w.start.y, w.start.heading)
+    x0, y0, x1, y1 = w.bounds
+    corners = [fr.inverse_pose(x, y, 0.0) for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
+    region = "[" + ",".join(f"[{c.x:.3f},{c.y:.3f}]" for c in corners) + "]"
     cfg = load_config(config or METHOD_CONFIGS[method], [
         f"sim.world={world_path}", f"sim.seed={seed}", f"mapping.methods=[{method}]", f"sim.time_scale={time_scale}",
         "zenoh.listen=[tcp/127.0.0.1:0]", f"robot.state_dir={state_dir}", "robot.save_period=1000",
-        "planning.detect_goal=false",
+        "planning.detect_goal=false", f"planning.explore_region={region}",
     ])  # fmt: skip
     reach, origin = reachable_free(w, cfg.robot.radius, res)
     seen = np.zeros_like(reach)

@@ -200,11 +200,18 @@ class PlanningConfig:
     step: float = 0.3  # [m] longest move of one DRIVE
     goal_tolerance: float = 0.6  # [m] robot centre to goal point (a goal post is itself an obstacle)
     detect_goal: bool = True  # look for the goal post in every LOOK; auto mode may start without a goal
+    # explore only within this polygon [[x, y], ...] of the odometry frame (the start pose is the
+    # origin, x ahead); empty = anywhere. Where the walls do not close the place off (an open door).
+    explore_region: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         _finite(self)
         _positive("step", self.step)
         _positive("goal_tolerance", self.goal_tolerance)
+        if self.explore_region and len(self.explore_region) < 3:
+            raise ValueError("explore_region: needs at least 3 points (or none)")
+        if not all(math.isfinite(v) for q in self.explore_region for v in q):
+            raise ValueError("explore_region: points must be finite numbers")
 
 
 @dataclass(frozen=True)

@@ -378,12 +378,16 @@ class Cycle:
         nav = next((u.navpoly for u in updates.values() if u.navpoly is not None), None)
         grid = _occupancy_grid(updates)
         feats = tuple(f for u in updates.values() for f in u.features)
+        attract = np.vstack([self.exploration, self.frontier])
+        region = self.cfg.planning.explore_region
+        if region and len(attract):
+            attract = attract[inside_polygon(attract, np.array(region, dtype=np.float64))]
         return PlanInput(
             pose=pose,
             mode="auto" if mode == "auto" else "explore",
             goal=self.goal,
             obstacle_points=self._obstacles_now(),
-            exploration_points=np.vstack([self.exploration, self.frontier]),
+            exploration_points=attract,
             navpoly=nav,
             grid=grid,
             features=feats,

@@ -41,6 +41,8 @@ def write(tmp_path: Path, text: str) -> Path:
         ("base:\n  max_v: 0.3\n bad: indent\n", "robot.yaml: not valid YAML (line"),
         ("- a list\n", "robot.yaml: top level must be a mapping"),
         ("base:\n  enable_motors_on_start: 1\n", "base.enable_motors_on_start: must be true or false"),
+        ("planning:\n  explore_region: [[0, 0], [1, 0]]\n", "explore_region: needs at least 3 points"),
+        ("planning:\n  explore_region: [[0, 0, 1], [1, 0], [1, 1]]\n", "planning.explore_region[0]: must have 2 items"),
     ],
 )
 def test_errors_name_file_and_key(tmp_path: Path, text: str, expected: str) -> None:
@@ -58,6 +60,12 @@ def test_overrides_win_over_file(tmp_path: Path) -> None:
     cfg = load_config(write(tmp_path, "robot:\n  name: a\n"), ["robot.name=b", "base.max_v=0.2"])
     assert cfg.robot.name == "b"
     assert cfg.base.max_v == 0.2
+
+
+def test_explore_region_is_a_polygon_of_the_odometry_frame(tmp_path: Path) -> None:
+    cfg = load_config(write(tmp_path, ""), ["planning.explore_region=[[0, 0], [4, 0], [4, 3.5]]"])
+    assert cfg.planning.explore_region == ((0.0, 0.0), (4.0, 0.0), (4.0, 3.5))
+    assert load_config(write(tmp_path, "")).planning.explore_region == ()
 
 
 def test_bad_override_is_a_config_error(tmp_path: Path) -> None:
