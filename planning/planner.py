@@ -37,6 +37,7 @@ from planning.rewards import (
     RewardField,
     RewardParams,
     occupied_points,
+    points_in_polygon,
     thin_points,
 )
 from planning.types import Plan, PlanInput, Planner
@@ -119,8 +120,13 @@ class BoticelliPlanner:
                 sets.append(ObstacleSet(occ, inp.robot_radius + g.resolution * math.sqrt(0.5)))
                 cone_pts = np.vstack([obst, thin_points(occ, p.occupied_spacing)])
         polygon = None if inp.navpoly is None or len(inp.navpoly.polygon) < 3 else inp.navpoly.polygon
-        limits = HardLimits(tuple(sets), polygon)
         explore = inp.mode == "explore" or inp.goal is None
+        fence = None
+        region = inp.region if explore and inp.region is not None and len(inp.region) >= 3 else None
+        # a robot outside the region (started there, or drifted) may drive back in
+        if region is not None and points_in_polygon(np.array([[inp.pose.x, inp.pose.y]]), region)[0]:
+            fence = np.asarray(region, np.float64)
+        limits = HardLimits(tuple(sets), polygon, fence)
         views: list[ViewTarget] = []
         if explore:
             expl = np.asarray(inp.exploration_points, np.float64).reshape(-1, 2)

@@ -289,6 +289,7 @@ class HardLimits:
 
     obstacles: tuple[ObstacleSet, ...] = ()
     polygon: F64 | None = None  # navigable polygon (already shrunk by the robot radius)
+    fence: F64 | None = None  # the centre stays inside this polygon (steps and the value function)
 
     def margin(self, xy: F64) -> F64:
         """Smallest clearance margin over the obstacle sets [m] (negative = too close)."""
@@ -305,6 +306,8 @@ class HardLimits:
         bad = self.margin(q) < 0
         if use_polygon and self.polygon is not None:
             bad |= ~points_in_polygon(q, self.polygon)
+        if self.fence is not None:
+            bad |= ~points_in_polygon(q, self.fence)
         return bad
 
     def raster(self, spec: GridSpec) -> BOOL:
@@ -314,6 +317,9 @@ class HardLimits:
         out = np.zeros((ny, nx), dtype=bool)
         for s in self.obstacles:
             out |= disc_raster(spec, s.points, s.clearance + 0.5 * spec.resolution)
+        if self.fence is not None:
+            x, y = spec.centres()
+            out |= ~points_in_polygon(np.column_stack([x.ravel(), y.ravel()]), self.fence).reshape(out.shape)
         return out
 
 

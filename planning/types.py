@@ -24,6 +24,8 @@ class PlanInput:
     robot_radius: float = 0.26
     max_step: float = 0.3  # [m] longest move of one DRIVE
     blocked: bool = False  # the last move ended because the sonar held the robot still
+    # explore: the robot centre stays inside this polygon (M, 2) [m] (planning.explore_region)
+    region: NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)

@@ -379,9 +379,9 @@ class Cycle:
         grid = _occupancy_grid(updates)
         feats = tuple(f for u in updates.values() for f in u.features)
         attract = np.vstack([self.exploration, self.frontier])
-        region = self.cfg.planning.explore_region
-        if region and len(attract):
-            attract = attract[inside_polygon(attract, np.array(region, dtype=np.float64))]
+        region = np.array(self.cfg.planning.explore_region, dtype=np.float64).reshape(-1, 2)
+        if len(region) and len(attract):
+            attract = attract[inside_polygon(attract, region)]
         return PlanInput(
             pose=pose,
             mode="auto" if mode == "auto" else "explore",
@@ -394,6 +394,7 @@ class Cycle:
             robot_radius=self.cfg.robot.radius,
             max_step=self.cfg.planning.step,
             blocked=self.control.state.move_blocked,
+            region=region if len(region) else None,
         )
 
     # --- publish --------------------------------------------------------------------------------

@@ -330,3 +330,20 @@ def test_explore_keeps_heading_for_the_attractor_it_set_off_for() -> None:
     assert later.target is not None and later.target[1] > 0.6  # on north, toward the gap
     fresh = BoticelliPlanner(PlannerParams()).plan(explore(0.35, wall))
     assert fresh.target is not None and fresh.target[1] < 0.35  # what the commitment prevents
+
+
+def test_explore_stays_inside_the_region() -> None:
+    """An exploration point behind a wall whose short way round leaves the region: the fence sends
+    the robot the long way, inside."""
+    region = np.array([[-0.6, -1.0], [3.0, -1.0], [3.0, 3.0], [-0.6, 3.0]])
+    wall = line((-0.5, 1.0), (2.5, 1.0))  # the short way north is round its west end, out of the region
+    att = np.array([[0.0, 2.5]])
+    pose = Pose2D(0.0, 0.0, 0.0)
+    kw: dict[str, Any] = {"mode": "explore", "exploration_points": att, "max_step": 0.3}
+    free = BoticelliPlanner(PlannerParams()).plan(inp(pose, None, wall, **kw))
+    assert free.target is not None and free.target[0] < 0.0  # west, what the fence prevents
+    fenced = BoticelliPlanner(PlannerParams()).plan(inp(pose, None, wall, region=region, **kw))
+    assert fenced.target is not None and fenced.target[0] > 0.0 and np.all(fenced.path[:, 0] > -0.6)
+    # outside the region (it drifted out) the robot may still drive back in
+    out = BoticelliPlanner(PlannerParams()).plan(inp(Pose2D(3.3, 0.0, 0.0), None, wall, region=region, **kw))
+    assert out.target is not None
