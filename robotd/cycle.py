@@ -116,7 +116,6 @@ class Cycle:
         self.barriers: list[tuple[int, np.ndarray]] = []  # (cycle, points) of blocked moves
         self.sonar_grid = SonarGrid()
         self.sonar_points = np.zeros((0, 2))  # obstacles of the sonar grid at the last THINK
-        self._sonar_used = False  # the base has sonar: the grid is kept (and published)
         # (x, y, heading, ranges) of each status report since the last THINK (the loop appends)
         self._sonar_reports: deque[tuple[float, float, float, tuple[float | None, ...]]] = deque(maxlen=2000)
         base = getattr(devices, "base", None)
@@ -250,7 +249,6 @@ class Cycle:
         if base is None or not base.sonar_poses:
             return np.zeros((0, 2))
         poses = base.sonar_poses
-        self._sonar_used = True
         # the goal post explains its own echoes (its arc would close the way to it, see sonar_grid)
         known = [(*self.goal, GOAL_POST_RADIUS)] if self.goal is not None else []
         self.sonar_grid.decay()
@@ -413,7 +411,7 @@ class Cycle:
             self._last_publish = now
             for name, u in updates.items():
                 self._publish_update(name, u)
-            if self._sonar_used:
+            if getattr(self.devices.base, "sonar_poses", None):  # a base with sonar keeps the grid
                 snap = self.sonar_grid.snapshot()  # copies: the next THINK may update the grid meanwhile
                 self.bus.put_heavy("map/sonar", lambda: payloads.grid_payload(self.sonar_grid.occupancy(snap)))
         if plan is not None:
