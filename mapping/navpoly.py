@@ -25,8 +25,13 @@ navigable, wherever there is no information, and its test area was walled with c
 - Surface points: registered depth points at obstacle heights, where two or more agree, bound the
   swept disc directly as well: the fit, with its bounded pan slope, rounds off the corners of
   boxes and can leave a corner a few cm inside the polygon.
-- Obstacle points are where the obstacles are (the unshrunk free range), not on the shrunk
-  polygon, so a planner keeping its own clearance from them does not count the radius twice.
+- Obstacle points are where the obstacles are, not on the shrunk polygon, so a planner keeping
+  its own clearance from them does not count the radius twice. With the scan's surface points
+  they are put at a surface point beside the direction (within the evidence-reach window, from
+  `obstacle_before` in front of the fit's free range to `obstacle_beyond` past it) and a direction
+  with none gets no point: the fit at level 0.2 crosses before the surface (its smoothing in r and
+  its bounded pan slope), and so made rings of points in front of every textured object (around
+  the goal post they closed the way to it). Without surface points, at the unshrunk free range.
 """
 
 from __future__ import annotations
@@ -58,6 +63,8 @@ class NavPolyParams:
     evidence_sweep_min: float = 0.5  # a reach at least this [m] bounds the swept disc (see above)
     surface_agree: float = 0.05  # surface points need another in their cube of this size [m]; 0 = off
     obstacle_tol: float = 0.05  # an obstacle point needs its obstacle within the reach plus this [m]
+    obstacle_before: float = 0.1  # surface points that place an obstacle point: this far before the
+    obstacle_beyond: float = 0.4  # ... to this far beyond the unshrunk free range [m] (see above)
 
 
 def horizontal(r: F64, h: float) -> F64:
@@ -90,6 +97,7 @@ class LocalPolygon:
     ptu: tuple[float, float] = (0.0, 0.0)  # PTU axis in the robot frame [m]
     radius: float = 0.0  # robot radius it was shrunk by [m]
     seen: NDArray[np.bool_] | None = None  # (A,) `free` is an obstacle in view (not a blind-zone clamp)
+    surface: F64 | None = None  # (M, 2) surface points from the PTU axis (robot frame axes) [m]
 
 
 def ray_reach(angles: F64, pans: F64, dist: F64, window: float, lateral: float = math.inf) -> F64:
@@ -153,7 +161,8 @@ def local_polygon(
     # points beyond the cap plus the radius cannot stop a disc that goes no farther than the cap
     boundary = boundary[np.hypot(boundary[:, 0], boundary[:, 1]) < params.cap + robot_radius]
     dist = np.minimum(swept_limit(pans, boundary, robot_radius, params.cap), radial)
-    return LocalPolygon(pans, dist, free, reach, (float(ptu[0]), float(ptu[1])), robot_radius, seen)
+    surf = None if surface is None else np.asarray(surface, dtype=np.float64).reshape(-1, 2) - ptu
+    return LocalPolygon(pans, dist, free, reach, (float(ptu[0]), float(ptu[1])), robot_radius, seen, surf)
 
 
 def _interp(local: LocalPolygon, values: F64, a: F64) -> F64:
@@ -168,8 +177,9 @@ def sample_points(local: LocalPolygon, params: NavPolyParams) -> tuple[F64, F64]
     Exploration points lie on the polygon where it reaches the cap. Obstacle points are put where
     the polygon is inside the cap and an obstacle is within reach of the robot's body there (the
     unshrunk free range within cap + radius, and no farther than the evidence reach): at the
-    obstacle itself, not on the shrunk polygon. A direction cut short only by missing evidence
-    (unknown) gets neither.
+    obstacle itself, not on the shrunk polygon (with surface points: at the surface point that
+    evidences it, see the module notes). A direction cut short only by missing evidence (unknown)
+    gets neither.
     """
     n = max(4, math.ceil(2 * math.pi * params.cap / params.point_spacing))
     a = np.linspace(-math.pi, math.pi, n, endpoint=False)
@@ -192,8 +202,27 @@ def sample_points(local: LocalPolygon, params: NavPolyParams) -> tuple[F64, F64]
         r = np.maximum(reach[i1], reach[(i1 - 1) % len(ang)])
         obst_dir &= f <= r + params.obstacle_tol
     ptu = np.array(local.ptu)
+    if local.surface is not None and params.reach_window > 0:
+        f = surface_range(a, f, local.surface, params)
+        obst_dir &= np.isfinite(f)
     obst = ptu + f[obst_dir, None] * u[obst_dir]
     return obst, expl
+
+
+def surface_range(a: F64, free: F64, surface: F64, params: NavPolyParams) -> F64:
+    """Per direction a (from the PTU axis), the range [m] of the nearest surface point (M, 2) beside
+    it (within the reach window and `reach_lateral` of its line) between `obstacle_before` in front
+    of its free range and `obstacle_beyond` past it; inf where there is none."""
+    out = np.full(len(a), np.inf)
+    if not len(surface) or not len(a):
+        return out
+    d = np.hypot(surface[:, 0], surface[:, 1])
+    dd = np.abs((np.arctan2(surface[:, 1], surface[:, 0])[None, :] - a[:, None] + math.pi) % (2 * math.pi) - math.pi)
+    near = (dd <= params.reach_window) & (d[None, :] * np.sin(np.minimum(dd, math.pi / 2)) <= params.reach_lateral)
+    near &= (d[None, :] >= free[:, None] - params.obstacle_before) & (
+        d[None, :] <= free[:, None] + params.obstacle_beyond
+    )
+    return np.asarray(np.where(near, d[None, :], np.inf).min(axis=1, initial=np.inf))
 
 
 def to_odometry(pose: Pose2D, pts: F64) -> F64:

@@ -48,6 +48,11 @@ class StereoParams:
     search_step_px: float = 0.5  # coarse epipolar search step [px]
     refine_steps_px: tuple[float, ...] = (0.25, 0.1, 0.04)  # parabola refinement brackets [px]
     uniqueness: float = 2.0  # second SSD minimum (>= 1.5 px away) must exceed this x the best
+    # ... and, when it is the farther of the two, must not be a match itself (E below this): on
+    # periodic texture along the line (a striped barrel seen past the head's tilt) both ends of the
+    # search match, and the false near one often matched better, making confident depths 0.15 m
+    # from the camera that closed the polygon in front of the robot [grey^2]
+    ambiguous_e: float = 1600.0
     e_floor: float = 100.0  # ... with the best taken as at least this (noise level) [grey^2]
     sigma_px: float = 0.06  # match uncertainty along the epipolar line [px], for sigma_r
     margin_px: int = 3  # features this close to the image border are marginal
@@ -180,27 +185,58 @@ def track(
     k = np.argmin(E, axis=1)
     rows = np.arange(F)
     e_best = E[rows, k]
-    # uniqueness: the best minimum must stand out from any other minimum >= 1.5 px away
+    # uniqueness: the best minimum must stand out from any other minimum >= 1.5 px away. Both are
+    # refined first: on the coarse 0.5 px samples a periodic texture (a stripe period along the
+    # line) can give either minimum the lower value, and the near end of the search then made
+    # confident depths of a few cm in front of striped objects.
     sep = max(2, math.ceil(1.5 / params.search_step_px))
     far = np.abs(np.arange(n_s)[None, :] - k[:, None]) >= sep
-    e_second = np.where(far, E, np.inf).min(axis=1)
+    E_far = np.where(far, E, np.inf)
+    # the other candidate: the lowest local minimum far from the best (else the lowest far sample)
+    local = np.zeros_like(far)
+    local[:, 1:-1] = (E[:, 1:-1] <= E[:, :-2]) & (E[:, 1:-1] <= E[:, 2:])
+    E_loc = np.where(local, E_far, np.inf)
+    k2 = np.argmin(E_loc, axis=1)
+    has2 = np.isfinite(E_loc[rows, k2])
     ok = np.isfinite(e_best) & (k > 0) & (k < n_s - 1)
-    ok &= e_second >= params.uniqueness * np.maximum(e_best, params.e_floor)
-    # parabola through the three coarse samples, then tighter brackets on the resampled SSD
-    kc = np.clip(k, 1, n_s - 2)
-    rho_f = rho[kc] + drho * _parabola(E[rows, kc - 1], E[rows, kc], E[rows, kc + 1])
     px_per_rho = np.maximum(span / (rho_hi - rho_lo), 1e-9)
-    for step in params.refine_steps_px:
-        dr = step / px_per_rho
-        trial = rho_f[:, None] + dr[:, None] * np.array([-1.0, 0.0, 1.0])[None, :]
-        ut, vt = _line(a, b, trial)
-        Et, ins = _ssd(g2, tmpl, ut, vt, offs, lim)
-        ok &= ins.all(axis=1)
-        rho_f = rho_f + dr * _parabola(Et[:, 0], Et[:, 1], Et[:, 2])
-    uf, vf = _line(a, b, rho_f[:, None])
-    Ef, ins = _ssd(g2, tmpl, uf, vf, offs, lim)
-    ok &= ins[:, 0]
-    return np.column_stack([uf[:, 0], vf[:, 0]]), rho_f, Ef[:, 0], ok
+
+    def refine(kk: NDArray[np.int64]) -> tuple[F64, F64, F64, NDArray[np.bool_]]:
+        """Parabola through the three coarse samples, then tighter brackets on the resampled SSD."""
+        kc = np.clip(kk, 1, n_s - 2)
+        r_f = rho[kc] + drho * _parabola(E[rows, kc - 1], E[rows, kc], E[rows, kc + 1])
+        good = np.ones(F, dtype=bool)
+        for step in params.refine_steps_px:
+            dr = step / px_per_rho
+            trial = r_f[:, None] + dr[:, None] * np.array([-1.0, 0.0, 1.0])[None, :]
+            ut, vt = _line(a, b, trial)
+            Et, ins = _ssd(g2, tmpl, ut, vt, offs, lim)
+            good &= ins.all(axis=1)
+            r_f = r_f + dr * _parabola(Et[:, 0], Et[:, 1], Et[:, 2])
+        uf, vf = _line(a, b, r_f[:, None])
+        Ef, ins = _ssd(g2, tmpl, uf, vf, offs, lim)
+        return np.column_stack([uf[:, 0], vf[:, 0]]), r_f, Ef[:, 0], good & ins[:, 0]
+
+    uv_1, rho_1, e_1, ok_1 = refine(k)
+    e_other = E_far.min(axis=1)  # no second minimum: the coarse samples away from the best
+    uv_f, rho_f, e_f, ok = uv_1, rho_1, e_1, ok & ok_1
+    if has2.any():
+        uv_2, rho_2, e_2, ok_2 = refine(k2)
+        # refined onto the same minimum (a shoulder of one basin): not a second match
+        apart = np.abs(rho_2 - rho_1) * px_per_rho >= 1.5
+        real2 = has2 & ok_2 & apart
+        e_other = np.where(real2, e_2, e_other)
+        swap = real2 & (e_2 < e_1)
+        e_other = np.where(swap, e_1, e_other)
+        uv_f = np.where(swap[:, None], uv_2, uv_1)
+        rho_f, e_f = np.where(swap, rho_2, rho_1), np.where(swap, e_2, e_1)
+        ok = np.where(swap, ok_2 & (k2 > 0), ok)
+        # a best match nearer than another acceptable one is dropped (see `ambiguous_e`); a farther
+        # best keeps the ratio test alone, as most features on irregular texture have some weak
+        # match along the long near end of the line and dropping them all cost a tenth of the depth
+        ok &= ~(real2 & (e_other < params.ambiguous_e) & (rho_f > np.where(swap, rho_1, rho_2)))
+    ok &= e_other >= params.uniqueness * np.maximum(e_f, params.e_floor)
+    return uv_f, rho_f, e_f, ok
 
 
 def _parabola(em: F64, e0: F64, ep: F64) -> F64:

@@ -94,7 +94,7 @@ def test_arena_accuracy_through_robotd_eval(halves: dict[int, dict[str, Any]], h
     if m["polygons_containing_obstacles"]:
         pytest.xfail(f"{m['polygons_containing_obstacles']} polygon of 10 contains an obstacle (issue 7 goal: none)")
     if m["reachable_coverage_mean"] < 0.70:
-        # Not met yet (0.58-0.77 over runs): sectors without depth evidence are unknown now, and
-        # the near-range search (r_min 0.15 m) that finds obstacles next to the robot also costs
-        # area. Reported as an expected failure so the figure stays visible.
+        # Met since the stereo's uniqueness test compares refined minima (0.70 / 0.72 for the two
+        # halves; 0.58-0.66 before, when periodic texture gave false near depths that closed
+        # polygons) but only just: a run below it is reported as an expected failure, visibly.
         pytest.xfail(f"reachable coverage {m['reachable_coverage_mean']:.3f} < 0.70 (issue 7 goal)")

@@ -72,9 +72,11 @@ def test_think_gives_depth_points_polygon_metrics(scan: tuple[BoticelliMethod, P
     de = np.hypot(nav.exploration_points[:, 0] - pose.x, nav.exploration_points[:, 1] - pose.y)
     np.testing.assert_allclose(de, m.params.navpoly.cap, atol=m.params.navpoly.on_cap_tol)
     if len(nav.obstacle_points):
-        # at the obstacles (within the cap plus the radius, where they can stop the robot's body)
+        # at the obstacles: a fit range within the cap plus the radius (where it can stop the robot's
+        # body), placed on the surface that evidences it, at most `obstacle_beyond` past that range
         do = np.hypot(nav.obstacle_points[:, 0] - pose.x, nav.obstacle_points[:, 1] - pose.y)
-        assert do.max() <= m.params.navpoly.cap + m.robot_radius + 1e-9
+        nv = m.params.navpoly
+        assert do.max() <= nv.cap + m.robot_radius + nv.obstacle_beyond + 1e-9
 
 
 def test_polygon_avoids_true_obstacles(

@@ -87,6 +87,27 @@ def test_intersection_over_heights_shrink_and_points() -> None:
     assert not np.any(inside & (g[:, 0] > 0.7 - 0.2 + 0.01) & (np.abs(g[:, 1]) < 0.3))
 
 
+def test_obstacle_points_sit_on_the_surface_that_evidences_them() -> None:
+    """A textured post 1.3 m ahead: the fit's 0.2 level crosses 0.3 m before it and, with its bounded
+    pan slope, over +-25 deg around it. Obstacle points go on the post, and only beside it; the
+    smeared sector in front of bare floor gets none (it used to ring the post, closing the way)."""
+    p = NavPolyParams()
+    free = np.full((2, 360), 3.0)
+    smear = np.abs(ANG) < math.radians(25)
+    free[:, smear] = 1.0
+    post = np.array([[1.3 * math.cos(t), 1.3 * math.sin(t)] for t in np.radians(np.linspace(-3, 3, 7))])
+    without = sample_points(local_polygon(ANG, free, (0.0, 0.0), 0.2, p), p)[0]
+    assert np.ptp(np.degrees(np.arctan2(without[:, 1], without[:, 0]))) > 40  # the ring
+    obst, _ = sample_points(local_polygon(ANG, free, (0.0, 0.0), 0.2, p, surface=post), p)
+    assert len(obst) >= 1
+    np.testing.assert_allclose(np.hypot(obst[:, 0], obst[:, 1]), 1.3, atol=1e-9)
+    # beside the post: within the evidence window plus its 3 deg half-width
+    assert np.all(np.abs(np.arctan2(obst[:, 1], obst[:, 0])) <= p.reach_window + math.radians(3) + 1e-9)
+    # a surface far beyond the fit's range (another object behind) places nothing
+    behind = post * 2.0
+    assert len(sample_points(local_polygon(ANG, free, (0.0, 0.0), 0.2, p, surface=behind), p)[0]) == 0
+
+
 def test_robot_disc_is_free_even_when_the_fit_says_otherwise() -> None:
     p = NavPolyParams()
     free = np.full((1, 360), 2.0)

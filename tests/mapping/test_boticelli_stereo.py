@@ -146,3 +146,34 @@ def test_mismatched_image_size_is_an_error() -> None:
     small = View(a.image[:100], a.t, a.pose, a.intrinsics, a.mount, a.pan, a.tilt)
     with pytest.raises(ValueError, match="does not match"):
         depth_from_pair(small, b, PARAMS)
+
+
+def test_horizontal_stripes_give_no_false_near_depths() -> None:
+    """A horizontally striped surface 1 m ahead, seen looking down as a scan does near the robot:
+    along the (vertical) search line every stripe period matches, and the far end of the search
+    (0.15 m from the camera) matched about as well as the truth. Those features are dropped, not
+    turned into confident depths a few cm in front of the camera (they closed the polygon)."""
+    world = parse_world(
+        {
+            "version": 1,
+            "walls": [
+                {
+                    "points": [[1.0, -3.0], [1.0, 3.0]],
+                    "thickness": 0.05,
+                    "height": 1.5,
+                    "texture": {
+                        "pattern": "stripes",
+                        "colour": [180, 80, 30],
+                        "colour2": [235, 225, 200],
+                        "scale": 0.12,
+                        "direction": "horizontal",
+                    },
+                }
+            ],
+            "start": {"x": 0.0, "y": 0.0},
+        }
+    )
+    for seed in range(3):
+        df = depth_from_pair(*_pair(world, seed=seed, tilt=-28.0), PARAMS)
+        wall = df.points[:, 2] > 0.05
+        assert np.all(df.r[wall] > 0.5), np.sort(df.r[wall])[:5]
