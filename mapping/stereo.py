@@ -230,7 +230,7 @@ def track(
         e_other = np.where(swap, e_1, e_other)
         uv_f = np.where(swap[:, None], uv_2, uv_1)
         rho_f, e_f = np.where(swap, rho_2, rho_1), np.where(swap, e_2, e_1)
-        ok = np.where(swap, ok_2 & (k2 > 0), ok)
+        ok = np.where(swap, ok_2, ok)  # k2 is a local minimum: inside the search
         # a best match nearer than another acceptable one is dropped (see `ambiguous_e`); a farther
         # best keeps the ratio test alone, as most features on irregular texture have some weak
         # match along the long near end of the line and dropping them all cost a tenth of the depth
