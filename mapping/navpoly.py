@@ -100,6 +100,11 @@ class LocalPolygon:
     surface: F64 | None = None  # (M, 2) surface points from the PTU axis (robot frame axes) [m]
 
 
+def angle_gap(angles: F64, pans: F64) -> F64:
+    """|angles[i] - pans[j]| wrapped to [0, pi] (A, M) [rad]."""
+    return np.abs((pans[None, :] - angles[:, None] + math.pi) % (2 * math.pi) - math.pi)
+
+
 def ray_reach(angles: F64, pans: F64, dist: F64, window: float, lateral: float = math.inf) -> F64:
     """Per direction (A,), how far the rays beside it went [m] (horizontal, from the PTU axis).
 
@@ -108,7 +113,7 @@ def ray_reach(angles: F64, pans: F64, dist: F64, window: float, lateral: float =
     obstacle that gave no depth point can hide between free rays only if it is narrower than the
     gap between them.
     """
-    d = np.abs((pans[None, :] - angles[:, None] + math.pi) % (2 * math.pi) - math.pi)
+    d = angle_gap(angles, pans)
     rows, cols = np.nonzero(d <= window)
     dd = d[rows, cols]
     with np.errstate(divide="ignore"):
@@ -217,7 +222,7 @@ def surface_range(a: F64, free: F64, surface: F64, params: NavPolyParams) -> F64
     if not len(surface) or not len(a):
         return out
     d = np.hypot(surface[:, 0], surface[:, 1])
-    dd = np.abs((np.arctan2(surface[:, 1], surface[:, 0])[None, :] - a[:, None] + math.pi) % (2 * math.pi) - math.pi)
+    dd = angle_gap(a, np.arctan2(surface[:, 1], surface[:, 0]))
     near = (dd <= params.reach_window) & (d[None, :] * np.sin(np.minimum(dd, math.pi / 2)) <= params.reach_lateral)
     near &= (d[None, :] >= free[:, None] - params.obstacle_before) & (
         d[None, :] <= free[:, None] + params.obstacle_beyond
