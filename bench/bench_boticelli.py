@@ -17,9 +17,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import robotd  # noqa: F401  first: the daemon's one BLAS thread (robotd/blas.py), set before numpy loads
+
+# isort: split
+import numpy as np
 
 from drivers.sim.render import Renderer
 from drivers.sim.world import load_world

@@ -14,9 +14,12 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import robotd  # noqa: F401  first: the daemon's one BLAS thread (robotd/blas.py), set before numpy loads
+
+# isort: split
+import numpy as np
 
 from drivers.sim.render import Renderer
 from drivers.sim.world import load_world

@@ -13,10 +13,13 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+import robotd  # noqa: E402, F401  first: the daemon's one BLAS thread (robotd/blas.py), set before numpy loads
+
+# isort: split
+import numpy as np  # noqa: E402
 
 from drivers.sim.render import Renderer  # noqa: E402
 from drivers.sim.world import load_world  # noqa: E402
