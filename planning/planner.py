@@ -256,6 +256,16 @@ class BoticelliPlanner:
 
         path = rollout(value, reward, adm_path, here, p.policy, p.gamma, stop)
         target = choose_target(path, adm_step, inp.max_step, p.policy.min_step)
+        inside = False
+        if target is None and len(path) >= 2 and scene.limits.polygon is not None:
+            # the way the value leads leaves the navigation polygon at once (an unseen plain wall
+            # cuts it short there): the best move among those that stay inside it, as the paper's
+            # policy takes only the actions applicable in the navigable area. Standing still would
+            # only repeat the same scan; from a step aside the camera sees the way from a new angle.
+            inner = rollout(value, reward, adm_step, here, p.policy, p.gamma, stop)
+            target = choose_target(inner, adm_step, inp.max_step, p.policy.min_step)
+            if target is not None:
+                path, inside = inner, True
         self._pursue(scene, path if target is not None else np.zeros((0, 2)))
         t4 = time.perf_counter()
         v_here = float(value(here[None, :])[0])
@@ -287,6 +297,7 @@ class BoticelliPlanner:
         if scene.explore and inp.mode == "auto":
             reason = "looking for the goal"
         info["step"] = float(np.hypot(*(target - here)))
+        info["inside_polygon"] = inside
         return Plan((float(target[0]), float(target[1])), heading, False, reason, path, info)
 
     def _goal_blocked_reached(self, path: F64, goal: tuple[float, float], target: F64 | None) -> bool:

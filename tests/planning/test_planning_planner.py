@@ -222,6 +222,28 @@ def test_navigation_polygon_bounds_the_step() -> None:
     assert len(plan.path) > 2 and float(np.max(plan.path[:, 0])) > 0.5  # the path runs on beyond
 
 
+def test_a_polygon_closed_toward_the_goal_gives_the_best_move_inside_it() -> None:
+    # nothing seen straight ahead (the polygon ends 1 cm out at +x), room to the upper left: the
+    # greedy path leaves the polygon at once, so the step is the best one that stays inside it
+    a = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    d = np.where((a > 0.6) & (a < 1.6), 0.5, 0.01)
+    nav = NavPolygon(
+        Pose2D(0, 0, 0), np.column_stack([d * np.cos(a), d * np.sin(a)]), np.zeros((0, 2)), np.zeros((0, 2))
+    )
+    goal = (3.0, 0.0)
+    plan = BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), goal, np.zeros((0, 2)), navpoly=nav))
+    assert plan.target is not None, plan.reason
+    assert plan.info["inside_polygon"]
+    tx, ty = plan.target
+    assert 0.6 <= math.atan2(ty, tx) <= 1.6 and 0.05 <= math.hypot(tx, ty) <= 0.5
+    assert math.hypot(goal[0] - tx, goal[1] - ty) < math.hypot(*goal)  # still a move toward the goal
+    # a polygon closed all round still gives no move
+    none = np.zeros((0, 2))
+    shut = NavPolygon(Pose2D(0, 0, 0), 0.01 * np.column_stack([np.cos(a), np.sin(a)]), none, none)
+    plan = BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), goal, np.zeros((0, 2)), navpoly=shut))
+    assert plan.target is None and plan.reason == "the polygon bounds the next move to nothing"
+
+
 def test_viewpoint_gives_a_heading_and_is_done_once_visited() -> None:
     # a feature at (1.4, 0) uncertain along y: look at it from (0.2, 0), facing +x
     feat = Feature(1.4, 0.0, ((1e-4, 0.0), (0.0, 0.1**2)), confidence=0.9, seen=2)
