@@ -282,6 +282,16 @@ class BoticelliPlanner:
         if goal is not None and not scene.explore and self._goal_blocked_reached(path, goal, target):
             return Plan(None, None, True, "goal reached (as close as the obstacles allow)", path, info)
         if target is None:
+            if (
+                goal is not None
+                and not scene.explore
+                and scene.limits.polygon is not None
+                and len(path) >= 2
+                and math.hypot(goal[0] - here[0], goal[1] - here[1]) <= p.goal_blocked_reach
+            ):
+                # the polygon is all a camera-only robot knows to be free, and it allows no move
+                # nearer: as close as the robot can be sure of (the sonar's and obstacles' cases above)
+                return Plan(None, None, True, "goal reached (as close as the navigation polygon allows)", path, info)
             why = "no admissible move"
             if len(path) >= 2:
                 why = "the polygon bounds the next move to nothing"

@@ -242,6 +242,11 @@ def test_a_polygon_closed_toward_the_goal_gives_the_best_move_inside_it() -> Non
     shut = NavPolygon(Pose2D(0, 0, 0), 0.01 * np.column_stack([np.cos(a), np.sin(a)]), none, none)
     plan = BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), goal, np.zeros((0, 2)), navpoly=shut))
     assert plan.target is None and plan.reason == "the polygon bounds the next move to nothing"
+    assert not plan.reached
+    # ... and near the goal, that is as close as the robot can know to be safe
+    near = PlannerParams(goal_blocked_reach=0.6)
+    plan = BoticelliPlanner(near).plan(inp(Pose2D(0, 0, 0), (0.5, 0.0), np.zeros((0, 2)), navpoly=shut))
+    assert plan.reached and plan.reason == "goal reached (as close as the navigation polygon allows)"
 
 
 def test_viewpoint_gives_a_heading_and_is_done_once_visited() -> None:
