@@ -203,10 +203,12 @@ class SonarGrid:
         prob[untrusted] = np.minimum(prob[untrusted], cap)
         return OccupancyGrid(prob.astype(np.float32), self.p.resolution, origin)
 
-    def occupied_points(self, x: float, y: float, within: float) -> F64:
+    def occupied_points(self, x: float, y: float, within: float, trusted: bool = True) -> F64:
         """Centres [m] of the occupied cells within `within` of (x, y), placed from within
-        `trusted_range`."""
-        jj, ii = np.nonzero((self.logodds > self.p.occupied) & (self.placed_from <= self.p.trusted_range))
+        `trusted_range` (or from anywhere, `trusted=False`: what may hide the floor, not what the
+        robot must keep clear of)."""
+        occ = self.logodds > self.p.occupied
+        jj, ii = np.nonzero(occ & (self.placed_from <= self.p.trusted_range) if trusted else occ)
         if len(jj) == 0:
             return np.zeros((0, 2))
         pts = self.origin + (np.column_stack([ii, jj]) + 0.5) * self.p.resolution

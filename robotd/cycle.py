@@ -221,8 +221,12 @@ class Cycle:
         grid = _occupancy_grid(updates)
         if grid is not None:
             occ = occupied_points(grid.prob, grid.resolution, grid.origin, 0.65)
-            if len(occ):
-                obstacles = np.vstack([obstacles, thin_points(occ, 0.1)])
+        else:
+            # no occupancy from the method (the edge method maps corners, not the faces between
+            # them): the sonar's echoes stand for the faces, which hide the floor behind them
+            occ = self.sonar_grid.occupied_points(look.pose.x, look.pose.y, self.coverage.params.max_range, False)
+        if len(occ):
+            obstacles = np.vstack([obstacles, thin_points(occ, 0.1)])
         for v in look.views:
             self.coverage.add_view(v.camera_pose(), v.intrinsics, obstacles)
         here = np.array([[look.pose.x, look.pose.y]])
