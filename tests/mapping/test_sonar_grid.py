@@ -109,6 +109,8 @@ def test_an_arc_from_far_is_evidence_until_one_from_near_places_it_and_then_it_s
     _drive(g, [(0.05 * k, 0.0, 0.0) for k in range(20)], wall)  # ranges 2.0-2.8 m: arcs 0.9-1.2 m wide
     assert g.logodds.max() > SonarGridParams().occupied  # the evidence is there ...
     assert len(g.occupied_points(1.0, 0.0, 3.0)) == 0  # ... but not placed well enough for an obstacle
+    hiding = g.occupied_points(1.0, 0.0, 3.0, trusted=False)  # ... though enough to hide what lies behind
+    assert len(hiding) and np.all(np.abs(hiding[:, 0] - 3.0) <= 0.15)
     assert g.occupancy().prob.max() <= 0.6  # and the published map does not call it one either
     _drive(g, [(1.0 + 0.05 * k, 0.0, 0.0) for k in range(12)], wall)  # to 1.25 m from the wall
     ahead = g.occupied_points(1.5, 0.0, 3.0)
