@@ -113,6 +113,21 @@ def camera_pose(
     return CameraPose(position=position, rotation=r_head @ _CAM_IN_HEAD)
 
 
+def upright(pose: CameraPose, intr: Intrinsics) -> tuple[CameraPose, Intrinsics, F64]:
+    """The camera turned to a vertical image plane at the same centre and yaw (no pitch, no roll),
+    its principal point moved so the middle of the view stays in the middle, and the homography
+    (3, 3) from this camera's pixels to it: in a frame re-projected with it (cv2.warpPerspective)
+    the world's vertical lines are vertical, as a tilted head's frames are not."""
+    fwd = pose.rotation[:, 2]
+    yaw = math.atan2(fwd[1], fwd[0])
+    pitch = math.atan2(fwd[2], math.hypot(fwd[0], fwd[1]))
+    rot = _rot_z(yaw) @ _CAM_IN_HEAD
+    up = Intrinsics(intr.fx, intr.fy, intr.cx, intr.cy + intr.fy * math.tan(pitch), intr.width, intr.height)
+    k = np.array([[intr.fx, 0.0, intr.cx], [0.0, intr.fy, intr.cy], [0.0, 0.0, 1.0]])
+    k_up = np.array([[up.fx, 0.0, up.cx], [0.0, up.fy, up.cy], [0.0, 0.0, 1.0]])
+    return CameraPose(pose.position, rot), up, k_up @ rot.T @ pose.rotation @ np.linalg.inv(k)
+
+
 def project(points: F64, pose: CameraPose, intr: Intrinsics) -> tuple[F64, NDArray[np.bool_]]:
     """World points (N, 3) to pixels (N, 2) and a mask of points in front of the camera."""
     pc = pose.to_camera(points)

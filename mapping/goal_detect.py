@@ -20,6 +20,11 @@ an earlier sighting) the search is only over the image columns that disc can pro
 check sizes its distances give (one pyramid step of margin each way); a disc out of view is not
 searched at all. The full search is for a goal not known yet.
 
+A frame from a pitched or rolled camera (the Boticelli head scans 28 deg down) is first
+re-projected onto a vertical image plane (`mapping.camera.upright`): the post's edges are then
+vertical and its checks rectangles, as the template and the column test assume; the sighting's
+`pixel` and `check_px` refer to that frame.
+
 4. Geometry: the first and last boundaries found are n checks (0.1 n m) apart on a vertical face,
    so with the rays through them (camera pose and intrinsics, any tilt) the horizontal distance D
    to the faces follows from the elevation tangents, ``D = 0.1 n / (tan e_top - tan e_bottom)``; the
@@ -37,10 +42,13 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from mapping.camera import CameraPose, Intrinsics, pixel_rays, project
+from mapping.camera import CameraPose, Intrinsics, pixel_rays, project, upright
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
+
+
+UPRIGHT_TOL = math.radians(1.0)  # pitch or roll beyond which a frame is re-projected upright first
 
 
 @dataclass(frozen=True, slots=True)
@@ -386,11 +394,17 @@ def detect_goal(
     params = params or GoalParams()
     if image.shape[:2] != (intrinsics.height, intrinsics.width):
         intrinsics = intrinsics.scaled(image.shape[1], image.shape[0])
+    warp = None
+    if pose.rotation[2, 1] > -math.cos(UPRIGHT_TOL):  # the camera's down axis is not the world's
+        pose, intrinsics, warp = upright(pose, intrinsics)
     window = None
     if prior is not None:
         window = _window(prior, pose, intrinsics, params)
         if window is None:
             return None
+    if warp is not None:
+        size = (intrinsics.width, intrinsics.height)
+        image = np.asarray(cv2.warpPerspective(image, warp, size, flags=cv2.INTER_LINEAR), dtype=np.uint8)
     gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32)
     for p in _candidates(gray, params, window):
         p = _refine_scale(gray, p, params)

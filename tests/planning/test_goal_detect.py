@@ -96,6 +96,27 @@ def test_tilted_and_panned_head(goal_renderer: Renderer) -> None:
     assert abs(d_range) < 0.08 and abs(d_bear) < 1.0 and d_pos < 0.1
 
 
+@pytest.mark.parametrize("rng", [1.0, 1.5])
+def test_a_head_scanning_28_deg_down(goal_renderer: Renderer, rng: float) -> None:
+    # the Boticelli head: 0.75 m up, the optical centre on a 21 cm arm, tilted 28 deg down (its
+    # frames lean the post's edges: found only once re-projected upright)
+    head = CameraMount(0.0, 0.0, 0.75, arm=(0.21, 0.0, 0.0))
+    found = 0
+    for around, bearing in [(0.0, 0.0), (30.0, 12.0), (-20.0, -10.0)]:
+        a, b = math.radians(around), math.radians(bearing)
+        x, y = -rng * math.cos(a), -rng * math.sin(a)  # the PTU axis, `rng` m from the post
+        pose = camera_pose(x, y, a - b, head, 0.0, math.radians(-28.0))
+        s = detect_goal(goal_renderer.render(pose), INTR, pose, prior=GoalPrior(0.3, 0.2, 1.0))
+        if s is None:
+            continue
+        found += 1
+        assert math.hypot(s.x, s.y) < 0.08, (rng, around, bearing, s)
+        cam = pose.position
+        true_bearing = math.remainder(math.atan2(-cam[1], -cam[0]) - (a - b), 2 * math.pi)
+        assert math.degrees(s.bearing_cam) == pytest.approx(math.degrees(true_bearing), abs=3.0)
+    assert found >= 2
+
+
 @pytest.mark.parametrize("rng", [1.5, 4.0, 10.0])
 def test_a_prior_finds_the_same_post_and_nothing_outside_its_disc(goal_renderer: Renderer, rng: float) -> None:
     for around, bearing in [(0.0, 22.0), (40.0, -22.0)]:
