@@ -64,7 +64,9 @@ class ControlState:
     move_done: bool = False
     veto: str = ""  # why the last command was reduced, "" if not
     blocked_since: float = math.inf  # when the sonar began holding the current move still [s]
-    move_blocked: bool = False  # the last move ended because the sonar held it still
+    move_blocked: bool = False  # the last move ended because the sonar (or a contact) held it still
+    blocked_by: str = ""  # ... which: "sonar" or "stall"
+    contact: bool = False  # the base stalled against something during this move (see ControlLoop._safe)
     motors_wanted: bool = False
     cycles: int = 0
     last_tick: float = -math.inf
@@ -113,6 +115,7 @@ class ControlLoop:
         if s.mode in ("auto", "explore") or s.mode == "idle":
             self.set_mode("manual", reason="velocity command")
         s.vel, s.vel_t = (v, omega), self.clock.now()
+        s.contact = False  # the operator drives now
 
     def stop(self, reason: str = "stop command") -> None:
         s = self.state
@@ -144,6 +147,7 @@ class ControlLoop:
         self.state.move_done = move is None
         self.state.move_blocked = False
         self.state.blocked_since = math.inf
+        self.state.contact = False
 
     def pause(self, reason: str) -> None:
         """Pause autonomy (camera lost, ...): autonomous moves stop until resume()."""
@@ -199,8 +203,10 @@ class ControlLoop:
         if st.stalled and not self._was_stalled:
             self._on_event("stall", {"x": st.x, "y": st.y})
         self._was_stalled = st.stalled
-        if st.stalled and v != 0.0:
-            # Contact: only allow backing away from it, slowly.
+        s.contact = s.contact or st.stalled
+        if s.contact and v != 0.0:
+            # Contact: only backing away from it, slowly, until the next move or command. The stall
+            # flag drops as soon as the wheels stop, and would let the same push start again.
             veto = "stall"
             v = min(0.0, v) * 0.5
         if (v > 0 and self._front_min(st) < self.stop_distance) or (v < 0 and self._rear_min(st) < self.stop_distance):
@@ -228,6 +234,7 @@ class ControlLoop:
         if now - s.blocked_since >= BLOCKED_AFTER:
             target = (round(s.move.x, 3), round(s.move.y, 3))
             s.move, s.move_done, s.move_blocked, s.blocked_since = None, True, True, math.inf
+            s.blocked_by = "stall" if s.contact else "sonar"
             self._on_event("move_blocked", {"reason": s.veto or "sonar", "target": target})
 
     def _sonar_poses(self) -> Sequence[tuple[float, float, float]]:

@@ -48,6 +48,7 @@ FEATURE_OBSTACLE_CONFIDENCE = 0.5  # edge features (vertical edges = object corn
 BLOCK_SPACING = 0.05  # [m] between the points of the barrier a blocked move leaves behind
 BLOCK_HALF_ANGLE = math.radians(20)  # robotd.motion.follow turns on the spot beyond this bearing
 BARRIER_CYCLES = 10
+CONTACT_GAP = 0.02  # [m] a contact barrier this far beyond the body's front
 NO_WAY_EXPLORE = 2  # auto-mode cycles without a way to the goal before exploring for one
 FRONTIER_GIVE_UP = 3  # LOOKs taken within FRONTIER_REACH of a frontier point before it is given up
 FRONTIER_REACH = 0.6  # [m] (it lies behind something the robot cannot pass or see past)
@@ -279,10 +280,16 @@ class Cycle:
         if st is None or not self.control.state.move_blocked:
             return
         hits = corridor_echoes(st.sonar, base.sonar_poses, self.cfg.robot.radius + CORRIDOR_MARGIN)
-        if not hits:
+        if hits:
+            ahead = min(h.x for h in hits)
+            half = ahead * math.tan(BLOCK_HALF_ANGLE)
+        elif self.control.state.blocked_by == "stall":
+            # the base ran into something (no sonar heard it: a B12, a low or thin obstacle): it
+            # touches the body's front, anywhere across its width
+            ahead = self.cfg.robot.radius + CONTACT_GAP
+            half = self.cfg.robot.radius
+        else:
             return
-        ahead = min(h.x for h in hits)
-        half = ahead * math.tan(BLOCK_HALF_ANGLE)
         n = int(2 * half / BLOCK_SPACING) + 1
         c, s = math.cos(st.heading), math.sin(st.heading)
         lat = np.linspace(-half, half, n)

@@ -119,6 +119,24 @@ def test_stall_allows_only_slow_backing_off() -> None:
     assert [k for k, _ in events].count("stall") == 1
 
 
+def test_a_move_into_a_contact_ends_blocked_by_the_stall() -> None:
+    # the flag drops as soon as the wheels stop (a B12 reports a servo in torque limit only while
+    # it pushes): forward stays vetoed for the rest of the move, which ends blocked, not stale
+    base, clock, ctl, events = make()
+    ctl.set_mode("auto")
+    ctl.set_move(Move(x=2.0, y=0.0, deadline=clock.now() + 60.0))
+    tick(base, clock, 2)
+    assert base.drives[-1][0] > 0
+    for k in range(12):
+        tick(base, clock, stalled=k % 2 == 0)
+        assert base.drives[-1][0] <= 0.0
+    assert ctl.state.move is None and ctl.state.move_blocked and ctl.state.blocked_by == "stall"
+    assert not any(k == "stale_plan" for k, _ in events)
+    ctl.set_move(Move(x=0.0, y=2.0))  # a new move may try again
+    tick(base, clock, 2)
+    assert not ctl.state.contact and base.drives[-1] != (0.0, 0.0)
+
+
 def test_link_loss_falls_back_to_idle_and_needs_a_command_to_reenable() -> None:
     base, clock, ctl, _ = make()
     ctl.set_velocity(0.2, 0.0)
