@@ -16,13 +16,10 @@ navigable, wherever there is no information, and its test area was walled with c
 - Evidence reach: a direction is known free only as far as some ray of the scan went (the
   farthest depth point within `reach_window` of it). Beyond, it is unknown: the polygon stops a
   robot radius short of the reach and no exploration point is put there. A reach beyond
-  `evidence_sweep_min` also bounds the swept disc like an obstacle would. A shorter one in a gap
-  of at most `evidence_gap` between such directions bounds its own direction only (between rays
-  a few degrees apart nothing the robot's size hides, and a lone direction would close half the
-  polygon: the disc touches a point that near in every direction towards it); a wider sector
-  without evidence (a plain wall beside the robot: no texture, its foot in the camera's blind
-  zone) bounds the disc at its reach but no nearer than the body plus `unknown_margin`, so the
-  body does not sweep into what no ray has seen (a B12 drove along such a wall into it).
+  `evidence_sweep_min` also bounds the swept disc like an obstacle would; a shorter one (a sector
+  with no depth point at all, or only very near ones) bounds its own direction only, since one
+  such direction would otherwise close half the polygon (the disc touches a point that near in
+  every direction towards it).
 - Blind zone: at each height the camera cannot see nearer than a known distance (`blind`); the
   fit there is extrapolation, so a free range shorter than that is taken as that distance.
 - Surface points: registered depth points at obstacle heights, where two or more agree, bound the
@@ -64,26 +61,10 @@ class NavPolyParams:
     reach_window: float = math.radians(5.0)
     reach_lateral: float = 0.15  # ... and no farther than where it is this far [m] from the ray
     evidence_sweep_min: float = 0.5  # a reach at least this [m] bounds the swept disc (see above)
-    evidence_gap: float = math.radians(25.0)  # ... and so does a wider sector with none
-    unknown_margin: float = 0.05  # [m] how far the body may sweep into such a sector
     surface_agree: float = 0.05  # surface points need another in their cube of this size [m]; 0 = off
     obstacle_tol: float = 0.05  # an obstacle point needs its obstacle within the reach plus this [m]
     obstacle_before: float = 0.1  # surface points that place an obstacle point: this far before the
     obstacle_beyond: float = 0.4  # ... to this far beyond the unshrunk free range [m] (see above)
-
-
-def wide_gaps(values: F64, known: NDArray[np.bool_], max_gap: int, short: float, floor: float) -> F64:
-    """For the not-`known` directions of a full circle (A,): `short` in runs of at most `max_gap`
-    steps between known neighbours, their own value but at least `floor` in longer runs; the known
-    directions get `short` too (the caller keeps their values)."""
-    n = len(values)
-    idx = np.flatnonzero(known)
-    if not len(idx):
-        return np.maximum(values, floor)
-    i = np.arange(n)
-    pos = np.searchsorted(idx, i)
-    gap = (idx[pos % len(idx)] - i) % n + (i - idx[(pos - 1) % len(idx)]) % n
-    return np.where(known | (gap <= max_gap), short, np.maximum(values, floor))
 
 
 def horizontal(r: F64, h: float) -> F64:
@@ -176,15 +157,8 @@ def local_polygon(
     radial = np.full(len(pans), np.inf)
     if reach is not None:
         reach = np.minimum(np.asarray(reach, dtype=np.float64), params.r_max)
-        # a reach beyond evidence_sweep_min bounds the swept disc; so does a sector wider than
-        # `evidence_gap` with none (a plain wall near the robot), at its reach but no nearer than
-        # the body plus `unknown_margin` (the body may brush that far into what no ray has seen)
-        known = reach >= params.evidence_sweep_min
-        span = 2 * math.pi / len(pans)
-        body = robot_radius + params.unknown_margin - float(np.hypot(*ptu))
-        edge = np.where(known, reach, wide_gaps(reach, known, round(params.evidence_gap / span), math.inf, body))
-        sweeps = edge < free
-        boundary = np.vstack([boundary, ptu + edge[sweeps, None] * u[sweeps]])
+        sweeps = (reach >= params.evidence_sweep_min) & (reach < free)
+        boundary = np.vstack([boundary, ptu + reach[sweeps, None] * u[sweeps]])
         # the centre never goes past the reach less the radius (head-on), also where it does not sweep
         radial = np.maximum(reach - robot_radius, 0.0)
     if surface is not None and len(surface):

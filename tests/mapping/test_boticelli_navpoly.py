@@ -137,7 +137,7 @@ def test_navpolygon_is_in_the_odometry_frame() -> None:
     assert nav.obstacle_points.shape == (0, 2) and nav.exploration_points.shape[1] == 2
 
 
-def test_unknown_sector_is_not_free_and_closes_only_its_side() -> None:
+def test_unknown_sector_is_not_free_and_does_not_close_the_polygon() -> None:
     """The fit says free everywhere, but no ray went into a 40 degree sector: unknown there."""
     p = NavPolyParams()
     reach = np.full(360, 3.0)
@@ -149,21 +149,9 @@ def test_unknown_sector_is_not_free_and_closes_only_its_side() -> None:
     a_expl = np.arctan2(expl[:, 1], expl[:, 0])
     assert not np.any(np.abs(a_expl - math.pi / 2) < math.radians(20))  # nothing claimed free there
     assert len(obst) == 0  # unknown is not an obstacle
-    # the body may not sweep into it either (a plain wall may stand 0.1 m beside the path): beside
-    # it only moves that brush it by at most unknown_margin ...
-    g = np.mgrid[-1.2:1.2:0.02, -1.2:1.2:0.02].reshape(2, -1).T
-    centres = g[points_in_star(loc, g)]
-    unseen = g[(np.abs(np.arctan2(g[:, 1], g[:, 0]) - math.pi / 2) < math.radians(20))]
-    unseen = unseen[np.hypot(unseen[:, 0], unseen[:, 1]) > 0.2 + p.unknown_margin]
-    gaps = np.hypot(centres[:, None, 0] - unseen[None, :, 0], centres[:, None, 1] - unseen[None, :, 1])
-    assert gaps.min() >= 0.2 - 0.02  # every reachable centre keeps its disc out of it
-    assert loc.dist[(60 + 180) % 360] < 0.1
-    # ... and farther round, and opposite, the cap (a narrow gap in the evidence bounds nothing)
-    for deg in (0, 180, -90, -20):
+    # ... and only that sector: beside it and opposite, the cap
+    for deg in (0, 180, -90, 60):
         assert loc.dist[(deg + 180) % 360] == pytest.approx(p.cap)
-    reach[(np.abs(ANG + math.radians(20))) < math.radians(5)] = 0.0
-    gap = local_polygon(ANG, np.full((2, 360), 3.0), (0.0, 0.0), 0.2, p, reach)
-    assert gap.dist[(0 + 180) % 360] == pytest.approx(p.cap)
 
 
 def test_reach_to_a_surface_bounds_the_disc_like_an_obstacle() -> None:

@@ -63,6 +63,4 @@ def test_office_polygons_never_contain_obstacles() -> None:
     # went on past it, can be a cell (2 cm) inside the polygon; everything else is out.
     assert max(ours) <= 2 and sum(c > 0 for c in ours) <= 1
     assert sum(c > 0 for c in theirs) >= 3  # the case matters: textureless sectors taken as free
-    # not safe by being empty (beside a plain wall the body may not sweep into the unseen sector,
-    # which leaves one polygon 0.1 m^2 here)
-    assert min(areas) > 0.05 and float(np.median(areas)) > 0.3
+    assert min(areas) > 0.1  # not safe by being empty
