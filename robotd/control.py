@@ -235,7 +235,7 @@ class ControlLoop:
             target = (round(s.move.x, 3), round(s.move.y, 3))
             s.move, s.move_done, s.move_blocked, s.blocked_since = None, True, True, math.inf
             s.blocked_by = "stall" if s.contact else "sonar"
-            self._on_event("move_blocked", {"reason": s.veto or "sonar", "target": target})
+            self._on_event("move_blocked", {"reason": s.blocked_by, "target": target})
 
     def _sonar_poses(self) -> Sequence[tuple[float, float, float]]:
         """Disc poses (x, y, heading) [m, m, rad] of the connected base (BaseDriver.sonar_poses)."""

@@ -266,7 +266,8 @@ class Cycle:
         return thin_points(self.sonar_grid.occupied_points(st.x, st.y, SONAR_OBSTACLE_RANGE), SONAR_SPACING)
 
     def _blocked_obstacles(self) -> None:
-        """The sonar stopped the last move: what blocked it becomes a barrier for the next plans.
+        """The sonar (or a contact) stopped the last move: what blocked it becomes a barrier for the
+        next plans.
 
         One echo is a point the planner could aim just past (its clearance is the robot radius,
         less than the stop distance the veto keeps), so the barrier spans the bearings within
