@@ -66,7 +66,7 @@ class ControlState:
     blocked_since: float = math.inf  # when the sonar began holding the current move still [s]
     move_blocked: bool = False  # the last move ended because the sonar (or a contact) held it still
     blocked_by: str = ""  # ... which: "sonar" or "stall"
-    contact: bool = False  # the base stalled against something during this move (see ControlLoop._safe)
+    contact: bool = False  # the base stalled against something during this autonomous move (see _safe)
     motors_wanted: bool = False
     cycles: int = 0
     last_tick: float = -math.inf
@@ -115,7 +115,6 @@ class ControlLoop:
         if s.mode in ("auto", "explore") or s.mode == "idle":
             self.set_mode("manual", reason="velocity command")
         s.vel, s.vel_t = (v, omega), self.clock.now()
-        s.contact = False  # the operator drives now
 
     def stop(self, reason: str = "stop command") -> None:
         s = self.state
@@ -203,10 +202,11 @@ class ControlLoop:
         if st.stalled and not self._was_stalled:
             self._on_event("stall", {"x": st.x, "y": st.y})
         self._was_stalled = st.stalled
-        s.contact = s.contact or st.stalled
-        if s.contact and v != 0.0:
-            # Contact: only backing away from it, slowly, until the next move or command. The stall
-            # flag drops as soon as the wheels stop, and would let the same push start again.
+        s.contact = s.contact or (st.stalled and s.move is not None)
+        if (st.stalled or (s.contact and s.move is not None)) and v != 0.0:
+            # Contact: only backing away from it, slowly; for an autonomous move, until the next
+            # move (the stall flag drops as soon as the wheels stop, and would let the same push
+            # start again). Teleop is the operator's: the veto lasts as long as the flag.
             veto = "stall"
             v = min(0.0, v) * 0.5
         if (v > 0 and self._front_min(st) < self.stop_distance) or (v < 0 and self._rear_min(st) < self.stop_distance):
