@@ -77,6 +77,13 @@ class BaseDriver(abc.ABC):
         return 0.1
 
     @property
+    def coast_time(self) -> float:
+        """How long the base keeps driving on its last command when commands stop coming [s]: its own
+        watchdog. A dead link cannot stop it sooner, so the control loop keeps the speed low enough to
+        stop in the free room left even after coasting this long."""
+        return 0.0
+
+    @property
     def sonar_poses(self) -> list[tuple[float, float, float]]:
         """Robot-frame pose (x [m], y [m], heading [rad]) of each range sensor in BaseState.sonar."""
         return []

@@ -175,6 +175,9 @@ class ControlConfig:
     plan_timeout: float = 3.0  # [s] an autonomous move older than this is stale: stop
     sip_timeout: float = 1.0  # [s] no status report for this long = link lost
     watchdog_grace: float = 0.5  # [s] the systemd watchdog is fed only if the loop ran this recently
+    # near an echo, drive only as fast as still stops before it if the link died now and the base
+    # coasted on until its own watchdog stopped it (Pioneer: 2 s); off = brake from the next command
+    coast_guard: bool = True
 
     def __post_init__(self) -> None:
         _finite(self)

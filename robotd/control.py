@@ -27,6 +27,9 @@ SONAR_LATENCY = 0.3
 # [s] an autonomous move the sonar holds at a standstill this long is over ("blocked"): the next
 # cycle looks again (with the echo as an obstacle point) instead of waiting for the move to go stale.
 BLOCKED_AFTER = 1.0
+# [m/s] the braking room allows less than this: held (it would creep on ever slower, never vetoed,
+# and the move would neither end nor count as blocked)
+CREEP_MIN = 0.02
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,6 +56,15 @@ def corridor_echoes(sonar: Sequence[float | None], poses: Sequence[tuple[float, 
         if abs(ey) <= half:
             out.append(CorridorEcho(abs(r * ca), sx + r * ca, ey))
     return out
+
+
+def braking_speed(room: float, decel: float, coast: float = 0.0) -> float:
+    """The highest speed [m/s] that still stops within `room` [m]: after coasting `coast` [s] at that
+    speed (the base's watchdog, when the link dies now) and braking at `decel` [m/s^2]:
+    v * coast + v^2 / (2 decel) <= room."""
+    if room <= 0.0:
+        return 0.0
+    return decel * (math.sqrt(coast * coast + 2.0 * room / decel) - coast)
 
 
 @dataclass
@@ -91,6 +103,7 @@ class ControlLoop:
         on_cycle: Callable[[BaseState, ControlState], None] | None = None,
         radius: float = 0.26,
         on_event: Callable[[str, dict[str, Any]], None] | None = None,
+        coast_guard: bool = True,
     ) -> None:
         self.base = base
         self.clock = clock
@@ -100,6 +113,8 @@ class ControlLoop:
         self.max_v = max_v
         self.max_omega = max_omega
         self.decel = decel  # [m/s^2] the base's braking: speed is limited so it can stop in the room left
+        # ... even when the link dies now and the base coasts on until its watchdog stops it
+        self.coast_guard = coast_guard
         self.state = ControlState()
         self.period = Window()
         self.compute = Window()
@@ -217,8 +232,12 @@ class ControlLoop:
             room = (self._front_min(st) if v > 0 else self._rear_min(st)) - self.stop_distance
             if math.isfinite(room):
                 # the latency term uses the speed the base has now (a standing robot may creep on)
-                v_room = math.sqrt(2.0 * self.decel * max(0.0, room - abs(st.v) * SONAR_LATENCY))
-                v = math.copysign(min(abs(v), v_room), v)
+                coast = self.base.coast_time if self.coast_guard else 0.0
+                v_room = braking_speed(room - abs(st.v) * SONAR_LATENCY, self.decel, coast)
+                if v_room < CREEP_MIN:
+                    veto, v = veto or "sonar", 0.0
+                else:
+                    v = math.copysign(min(abs(v), v_room), v)
         if veto != s.veto:
             if veto:
                 self._on_event("veto", {"reason": veto})

@@ -452,6 +452,7 @@ class Daemon:
             on_cycle=self.on_cycle,
             radius=self.cfg.robot.radius,
             on_event=lambda kind, data: self.event(kind, data),
+            coast_guard=self.cfg.control.coast_guard,
         )
         if self.cfg.base.enable_motors_on_start:
             ctl.state.motors_wanted = True

@@ -30,6 +30,7 @@ C = p.Command
 _PULSE = p.encode(C.PULSE)
 ENABLE_RETRY = 0.3  # [s] 3 SIP cycles without the motors flag following ENABLE: send it again
 ENABLE_TRIES = 4  # then give up and warn (e-stop pressed, motor power off...)
+DEFAULT_WATCHDOG = 2.0  # [s] the robot stops after this long without a client packet (spec §4.3)
 LATE_WAKE = 0.25  # [s] a supervisor wake-up this late means our own process stalled, not the robot
 
 
@@ -194,6 +195,12 @@ class ArcosDriver(BaseDriver):
     @property
     def sip_period(self) -> float:
         return self._sip_period
+
+    @property
+    def coast_time(self) -> float:
+        """The robot's watchdog [s] from its CONFIGpac; the spec's default 2 s without one (§4.3)."""
+        cfg = self._info.config if self._info is not None else None
+        return cfg.watchdog / 1000.0 if cfg is not None and cfg.watchdog > 0 else DEFAULT_WATCHDOG
 
     @property
     def sonar_poses(self) -> list[tuple[float, float, float]]:

@@ -222,6 +222,10 @@ class B12Driver(BaseDriver):
         return self.settings.status_period
 
     @property
+    def coast_time(self) -> float:
+        return self.settings.watchdog  # the motors go limp when it is not refreshed
+
+    @property
     def motors_enabled(self) -> bool:
         return self._enabled
 

@@ -226,3 +226,45 @@ def test_braking_room_limits_speed_but_a_standing_robot_may_creep_up() -> None:
     assert 0.05 < base.drives[-1][0] < 0.2
     tick(base, clock, sonar=(0.29, 5.0), v=0.1)
     assert base.drives[-1][0] == 0.0
+
+
+class CoastingBase(RecordingBase):
+    """A base whose own watchdog stops it only 2 s after the last command (a Pioneer)."""
+
+    @property
+    def coast_time(self) -> float:
+        return 2.0
+
+
+def test_near_an_echo_the_speed_still_stops_in_the_room_if_the_link_dies_now() -> None:
+    base, clock = CoastingBase(), FakeClock()
+    ctl = ControlLoop(base, clock, cmd_timeout=0.6, stop_distance=0.3, max_v=0.5, max_omega=1.0, decel=0.3)
+    base._set_link_state(LinkState.READY)
+    for echo in (2.0, 1.2, 0.8, 0.5, 0.4):
+        ctl.set_velocity(0.4, 0.0)
+        tick(base, clock, sonar=(echo, 5.0), v=0.0)
+        v = base.drives[-1][0]
+        # coasting 2 s on the last command, then braking at 0.3 m/s^2: stopped before stop_distance
+        assert 0.0 < v <= 0.4 and v * 2.0 + v * v / 0.6 <= echo - 0.3 + 1e-9, (echo, v)
+    assert base.drives[-1][0] < 0.05  # 10 cm of room: a crawl
+    # Without the guard (control.coast_guard false) only braking counts: much faster at 1.2 m.
+    base = CoastingBase()
+    fast = ControlLoop(base, clock, cmd_timeout=0.6, stop_distance=0.3, max_v=0.5, max_omega=1.0, decel=0.3,
+                       coast_guard=False)  # fmt: skip
+    base._set_link_state(LinkState.READY)
+    fast.set_velocity(0.4, 0.0)
+    tick(base, clock, sonar=(1.2, 5.0), v=0.0)
+    assert base.drives[-1][0] == 0.4
+
+
+def test_a_move_the_coast_guard_holds_short_of_the_stop_distance_ends_blocked() -> None:
+    base, clock = CoastingBase(), FakeClock()
+    events: list[tuple[str, dict[str, object]]] = []
+    ctl = ControlLoop(base, clock, cmd_timeout=0.6, stop_distance=0.3, max_v=0.5, max_omega=1.0, decel=0.3,
+                      on_event=lambda k, d: events.append((k, d)))  # fmt: skip
+    base._set_link_state(LinkState.READY)
+    ctl.set_mode("auto")
+    ctl.set_move(Move(x=2.0, y=0.0))
+    tick(base, clock, 12, sonar=(0.33, 5.0), v=0.0)  # 3 cm of room: less than a crawl
+    assert base.drives[-1][0] == 0.0
+    assert ("move_blocked", {"reason": "sonar", "target": (2.0, 0.0)}) in events
