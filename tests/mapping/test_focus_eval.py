@@ -4,6 +4,7 @@ the corridor run of the paper, first 5 frames of its table 1, floor brightness 1
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -26,7 +27,12 @@ def eval_run(tmp: Path, world: Path, route: Path, seed: int) -> dict[str, Any]:
         capture_output=True, text=True, timeout=300, cwd=ROOT,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
-    metrics: dict[str, Any] = json.loads((out / "result.json").read_text())["metrics"]
+    result: dict[str, Any] = json.loads((out / "result.json").read_text())
+    # the frames come from the route's poses: a leg the safety veto held short would score other views
+    route_poses = yaml.safe_load(route.read_text())
+    for got, want in zip(result["poses"], route_poses, strict=True):
+        assert math.hypot(got["x"] - want["x"], got["y"] - want["y"]) < 0.1, (got, want)
+    metrics: dict[str, Any] = result["metrics"]
     return metrics
 
 
