@@ -152,6 +152,7 @@ class FrameData:
     odometry: F64  # (3,) odometry pose
     step: float  # signed distance driven since the previous frame (odometry) [m]
     turn: float  # heading change since the previous frame (odometry) [rad]
+    slip: float  # direction of the step from the arc's mid heading [rad]: 0 on an arc (see corrected_poses)
     odometer: float  # distance driven since the first frame [m]
     bearings: F64  # (N,) camera-relative [rad]
     sigma_bearing: F64  # (N,)
@@ -323,17 +324,21 @@ class EdgeMethod:
             floor = floor_ranges(view.image, edges, view.mount, view.pan, view.tilt, intr)
         timings["edges"] += time.perf_counter() - t0
         odo = np.array([view.pose.x, view.pose.y, view.pose.heading])
-        step = turn = 0.0
+        step = turn = slip = 0.0
         odometer = 0.0
         if self.data:
             prev = self.data[-1]
             inc = _compose(_inverse(prev.odometry), odo)
-            step = math.copysign(math.hypot(inc[0], inc[1]), inc[0] if inc[0] != 0 else 1.0)
+            sign = 1.0 if inc[0] >= 0 else -1.0
+            step = sign * math.hypot(inc[0], inc[1])
             turn = float(inc[2])
+            if abs(step) > 1e-9:
+                # a unicycle between two frames need not have driven one arc (turn, drive, turn back)
+                slip = _wrap(math.atan2(sign * inc[1], sign * inc[0]) - turn / 2)
             odometer = prev.odometer + abs(step)
         off = camera_offset(view.mount, view.pan, view.tilt)
         return FrameData(
-            len(self.data), odo, step, turn, odometer, bearings, s_b, edges.gradient, off, intr.hfov, floor,
+            len(self.data), odo, step, turn, slip, odometer, bearings, s_b, edges.gradient, off, intr.hfov, floor,
             edges.in_pattern(), edges.sides,
         )  # fmt: skip
 
@@ -398,12 +403,12 @@ class EdgeMethod:
         # the odometry step with the heading drift and distance scale taken out (inverse model)
         step = fd.step * self.scale
         turn = fd.turn - self.drift * abs(step)
-        h = self._cpose[2] + turn / 2
+        h = self._cpose[2] + turn / 2 + fd.slip
         self._cpose = np.array(
             [self._cpose[0] + step * math.cos(h), self._cpose[1] + step * math.sin(h), _wrap(self._cpose[2] + turn)]
         )
         pred = _compose(self._corr, self._cpose)
-        prior = odometry_prior(fd.step, fd.turn, pred[2], pp)
+        prior = odometry_prior(fd.step, fd.turn, pred[2] + fd.slip, pp)  # along the step
         if not pp.enabled:
             return PoseEstimate(pred, prior, 0, 0.0, False)
         lm = [t for t in self.features.tracks if t.votes >= pp.min_votes and t.confidence >= pp.min_confidence]
@@ -477,19 +482,21 @@ class EdgeMethod:
         floor = np.concatenate(fl)[sel]
         step = np.array([fd.step for fd in self.data]) * self.scale
         turn = np.array([fd.turn for fd in self.data])
+        slip = np.array([fd.slip for fd in self.data])
         offs = np.array([[fd.offset.x, fd.offset.y, fd.offset.yaw] for fd in self.data])
         start = self.data[0].odometry
         drift, scale = self.drift, self.scale
         if pp.drift_calibration:
             # bearings do not depend on the scale (a monocular map is known up to scale)
-            est, std = estimate_drift(step, turn, start, offs, obs, max(pp.odo_heading_per_m, 1e-4), centre=self.drift)
+            est, std = estimate_drift(step, turn, start, offs, obs, max(pp.odo_heading_per_m, 1e-4), centre=self.drift,
+                                      slip=slip)  # fmt: skip
             self.drift_std = std
             if abs(est - self.drift) > max(pp.drift_step, std):
                 drift = est
         if pp.scale_calibration and (not pp.drift_calibration or self.drift_std <= pp.scale_after_drift_std):
             # ranges to the tracks re-triangulated with the drift just estimated (the map is still
             # distorted by the old one), against the ranges from the floor
-            rng, ok = observation_ranges(corrected_poses(step, turn, start, drift), offs, obs)
+            rng, ok = observation_ranges(corrected_poses(step, turn, start, drift, slip), offs, obs)
             ok &= np.isfinite(floor) & (rng > 0.2)
             r = floor[ok] / rng[ok]
             r = r[(r > 1 - pp.scale_max_error) & (r < 1 + pp.scale_max_error)]
@@ -595,15 +602,18 @@ def odometry_along(route: Sequence[Pose2D], distance_frac: float, heading_per_m:
         ca, sa = math.cos(a.heading), math.sin(a.heading)
         dx, dy = b.x - a.x, b.y - a.y
         fwd = ca * dx + sa * dy
-        d = math.hypot(dx, dy) * (1 if fwd >= 0 else -1)
+        sign = 1.0 if fwd >= 0 else -1.0
+        d = math.hypot(dx, dy) * sign
         dth = _wrap(b.heading - a.heading)
+        # the direction driven, from the heading at a: dth / 2 on an arc, +-90 deg for a sideways step
+        rel = _wrap(math.atan2(sign * dy, sign * dx) - a.heading) if d else dth / 2
         d_odo = d * scale
         if distance_frac:
             d_odo += rng.gauss(0.0, distance_frac * 0.2) * abs(d)
         dth_odo = dth + drift * abs(d)
         if heading_per_m:
             dth_odo += rng.gauss(0.0, heading_per_m * 0.2) * abs(d)
-        hm = h + dth_odo / 2
+        hm = h + rel + (dth_odo - dth) / 2
         x += d_odo * math.cos(hm)
         y += d_odo * math.sin(hm)
         h = _wrap(h + dth_odo)

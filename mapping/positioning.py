@@ -241,12 +241,13 @@ class TrackObservations:
     n_tracks: int
 
 
-def corrected_poses(step: F64, turn: F64, start: F64, drift: F64 | float) -> F64:
+def corrected_poses(step: F64, turn: F64, start: F64, drift: F64 | float, slip: F64 | None = None) -> F64:
     """Poses (..., N, 3) from odometry steps [m] and turns [rad] with `drift` [rad/m] taken out.
 
     Inverse of the odometry model: heading += turn - drift |step|, then a move of `step` along the
-    mid heading. step[0] and turn[0] are ignored (the start pose). `drift` may be an array (K,):
-    one pose chain per value.
+    mid heading, turned by `slip` [rad] (0 on an arc; +-pi/2 for a sideways step made of turn, drive,
+    turn back between two frames). step[0] and turn[0] are ignored (the start pose). `drift` may be
+    an array (K,): one pose chain per value.
     """
     dr = np.asarray(drift, np.float64)[..., None]
     st = np.asarray(step, np.float64).copy()
@@ -254,7 +255,7 @@ def corrected_poses(step: F64, turn: F64, start: F64, drift: F64 | float) -> F64
     t = np.asarray(turn, np.float64) - dr * np.abs(st)
     t[..., 0] = 0.0
     h = start[2] + np.cumsum(t, axis=-1)
-    hm = h - 0.5 * t
+    hm = h - 0.5 * t + (0.0 if slip is None else np.asarray(slip, np.float64))
     x = start[0] + np.cumsum(st * np.cos(hm), axis=-1)
     y = start[1] + np.cumsum(st * np.sin(hm), axis=-1)
     return np.stack([x, y, h], axis=-1)
@@ -331,10 +332,11 @@ def drift_cost(
     obs: TrackObservations,
     huber: float,
     prior_std: float,
+    slip: F64 | None = None,
 ) -> F64:
     """Robust bearing misfit over all tracks for drift rates (K,) [rad/m], plus their prior."""
     dr = np.atleast_1d(np.asarray(drift, np.float64))
-    r, ok = _bearing_residuals(corrected_poses(step, turn, start, dr), offsets, obs)
+    r, ok = _bearing_residuals(corrected_poses(step, turn, start, dr, slip), offsets, obs)
     z2 = (r / obs.sigma) ** 2
     k2 = huber * huber
     rho = np.where(z2 <= k2, z2, 2 * huber * np.sqrt(z2) - k2)
@@ -351,6 +353,7 @@ def estimate_drift(
     prior_std: float,
     centre: float = 0.0,
     huber: float = 2.0,
+    slip: F64 | None = None,
 ) -> tuple[float, float]:
     """Drift rate [rad/m] minimising `drift_cost` near `centre`, and its std from the curvature.
 
@@ -359,7 +362,7 @@ def estimate_drift(
     """
 
     def f(x: F64) -> F64:
-        return drift_cost(x, step, turn, start, offsets, obs, huber, prior_std)
+        return drift_cost(x, step, turn, start, offsets, obs, huber, prior_std, slip)
 
     xs = centre + np.linspace(-4, 4, 33) * prior_std
     i = int(np.argmin(f(xs)))

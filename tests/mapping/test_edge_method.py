@@ -75,11 +75,13 @@ def render(pose: CameraPose, rng: np.random.Generator, noise: float = 2.0) -> np
 ROUTE = straight_route(0.6, 0.8, 0.0, steps=20, step=0.1)
 
 
-def _run(params: EdgeParams, odo: list[Pose2D], seed: int = 0) -> tuple[EdgeMethod, MapUpdate]:
+def _run(
+    params: EdgeParams, odo: list[Pose2D], seed: int = 0, route: list[Pose2D] = ROUTE
+) -> tuple[EdgeMethod, MapUpdate]:
     m = EdgeMethod(params, None, MOUNT)
     rng = np.random.default_rng(seed)
     upd = MapUpdate()
-    for i, (tp, op) in enumerate(zip(ROUTE, odo, strict=True)):
+    for i, (tp, op) in enumerate(zip(route, odo, strict=True)):
         img = render(camera_pose(tp.x, tp.y, tp.heading, MOUNT), rng)
         upd = m.think(Look(views=(View(img, 0.1 * i, op, INTR, MOUNT),), pose=op))
     return m, upd
@@ -127,6 +129,27 @@ def test_box_corners_become_accurate_features(clean: tuple[EdgeMethod, MapUpdate
     # 15.0 mm since the peak search smooths by 0.5 cells (features.smooth_sigma; 1 cell gave < 15)
     assert np.median(per_feature) < 0.016
     assert (per_feature > 0.05).sum() <= 1
+
+
+def test_frames_after_sideways_steps_are_placed_where_they_were_taken() -> None:
+    # The same drive along x, but facing 55 deg left of it at every frame (the camera looks at the
+    # boxes across the line of travel): between frames the robot turned, drove, turned back, which
+    # is no single arc. Placed as an arc, every step went along the heading and no corner held.
+    route = [Pose2D(p.x, p.y, math.radians(55)) for p in ROUTE]
+    m, upd = _run(EdgeParams(positioning=PositioningParams(enabled=False)), odometry_along(route, 0.0, 0.0, 0),
+                  route=route)  # fmt: skip
+    c, s = math.cos(route[0].heading), math.sin(route[0].heading)
+
+    def world(xy: np.ndarray) -> np.ndarray:  # odometry frame (start pose = origin) to world
+        return xy @ np.array([[c, s], [-s, c]]) + np.array([route[0].x, route[0].y])
+
+    end = world(m.pose[None, :2])[0]
+    assert math.hypot(end[0] - route[-1].x, end[1] - route[-1].y) < 1e-6
+    f = world(np.array([[q.x, q.y] for q in upd.features]).reshape(-1, 2))
+    d = np.linalg.norm(f[:, None, :] - CORNERS[None, :, :], axis=2)
+    per_feature, per_corner = d.min(axis=1), d.min(axis=0)
+    # the four box corners that face the camera across the line of travel (as an arc: one feature, 0.66 m off)
+    assert (per_corner <= 0.03).sum() >= 4 and per_feature.max() < 0.03, (per_corner, per_feature)
 
 
 def test_grid_peaks_at_the_features(clean: tuple[EdgeMethod, MapUpdate]) -> None:
