@@ -27,8 +27,9 @@ SONAR_LATENCY = 0.3
 # [s] an autonomous move the sonar holds at a standstill this long is over ("blocked"): the next
 # cycle looks again (with the echo as an obstacle point) instead of waiting for the move to go stale.
 BLOCKED_AFTER = 1.0
-# [m/s] the braking room allows less than this: held (it would creep on ever slower, never vetoed,
-# and the move would neither end nor count as blocked)
+# [m/s] the coast guard never asks for less than this short of stop_distance: the allowed speed falls
+# toward zero there, and the robot would creep on ever slower, never vetoed, its move neither ending
+# nor counting as blocked. Coasting at it for a 2 s watchdog takes 4 cm of the stop distance, not more.
 CREEP_MIN = 0.02
 
 
@@ -234,10 +235,7 @@ class ControlLoop:
                 # the latency term uses the speed the base has now (a standing robot may creep on)
                 coast = self.base.coast_time if self.coast_guard else 0.0
                 v_room = braking_speed(room - abs(st.v) * SONAR_LATENCY, self.decel, coast)
-                if v_room < CREEP_MIN:
-                    veto, v = veto or "sonar", 0.0
-                else:
-                    v = math.copysign(min(abs(v), v_room), v)
+                v = math.copysign(min(abs(v), max(v_room, CREEP_MIN)), v)
         if veto != s.veto:
             if veto:
                 self._on_event("veto", {"reason": veto})

@@ -257,7 +257,7 @@ def test_near_an_echo_the_speed_still_stops_in_the_room_if_the_link_dies_now() -
     assert base.drives[-1][0] == 0.4
 
 
-def test_a_move_the_coast_guard_holds_short_of_the_stop_distance_ends_blocked() -> None:
+def test_the_coast_guard_creeps_on_to_the_stop_distance_and_the_move_ends_blocked_there() -> None:
     base, clock = CoastingBase(), FakeClock()
     events: list[tuple[str, dict[str, object]]] = []
     ctl = ControlLoop(base, clock, cmd_timeout=0.6, stop_distance=0.3, max_v=0.5, max_omega=1.0, decel=0.3,
@@ -265,6 +265,8 @@ def test_a_move_the_coast_guard_holds_short_of_the_stop_distance_ends_blocked() 
     base._set_link_state(LinkState.READY)
     ctl.set_mode("auto")
     ctl.set_move(Move(x=2.0, y=0.0))
-    tick(base, clock, 12, sonar=(0.33, 5.0), v=0.0)  # 3 cm of room: less than a crawl
+    tick(base, clock, 12, sonar=(0.31, 5.0), v=0.0)  # 1 cm of room: the guard allows less than a crawl
+    assert base.drives[-1][0] == 0.02 and not any(k == "move_blocked" for k, _ in events)  # it crawls on
+    tick(base, clock, 12, sonar=(0.29, 5.0), v=0.0)
     assert base.drives[-1][0] == 0.0
     assert ("move_blocked", {"reason": "sonar", "target": (2.0, 0.0)}) in events
