@@ -57,6 +57,10 @@ class PlannerParams:
     # goal at its centre: when the greedy path cannot get that close either, reached is also when
     # within this distance and no move gets closer.
     goal_blocked_reach: float = 0.8  # [m]
+    # ... and for the sonar's case, only while the robot faced the goal within this [deg]: held by a
+    # wall while heading elsewhere is no arrival (cluttered, edges seed 8: held 0.9 m from the post
+    # heading 137 deg away from it, odometry believing it 0.8 m away, was "reached").
+    goal_blocked_bearing_deg: float = 45.0
     # Obstacle points this close to the goal are the goal post itself: they keep their hard
     # clearance but get no repelling cone, which would cancel the goal's pull.
     goal_post_radius: float = 0.45  # [m]
@@ -206,7 +210,8 @@ class BoticelliPlanner:
             info["goal_distance"] = d_goal
             if d_goal <= p.goal_tolerance:
                 return self._done(t0, info, "goal reached")
-            if inp.blocked and d_goal <= p.goal_blocked_reach:
+            facing = abs(math.remainder(math.atan2(goal[1] - here[1], goal[0] - here[0]) - inp.pose.heading, math.tau))
+            if inp.blocked and d_goal <= p.goal_blocked_reach and facing <= math.radians(p.goal_blocked_bearing_deg):
                 # the sonar will not let the robot nearer (the post, or walls beside it)
                 return self._done(t0, info, "goal reached (as close as the sonar allows)")
         exploration_left = len(scene.rewards.attractors) - len(scene.views)

@@ -144,6 +144,9 @@ def test_a_goal_the_sonar_blocks_short_of_is_reached_only_near_it() -> None:
     assert near.reached and "sonar" in near.reason
     assert not pl.plan(inp(Pose2D(0, 0, 0), (0.6, 0.0), none)).reached  # not blocked: go on
     assert not pl.plan(inp(Pose2D(0, 0, 0), (1.5, 0.0), none, blocked=True)).reached  # too far: replan
+    # held while heading away from the goal (a wall beside the way): not there yet
+    assert pl.plan(inp(Pose2D(0, 0, math.radians(40)), (0.6, 0.0), none, blocked=True)).reached
+    assert not pl.plan(inp(Pose2D(0, 0, math.radians(-137)), (0.6, 0.0), none, blocked=True)).reached
 
 
 def test_a_free_goal_behind_a_small_obstacle_is_not_reached_early() -> None:
