@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from drivers.base import BaseDriver, BaseState
 from drivers.clock import FakeClock
@@ -76,6 +77,13 @@ def tick(base: RecordingBase, clock: FakeClock, n: int = 1, **kw: object) -> Non
     for _ in range(n):
         clock._now += 0.1
         base.report(clock, **kw)
+
+
+def braking(base: RecordingBase, clock: FakeClock, **kw: Any) -> ControlLoop:
+    """A loop that brakes at 0.3 m/s^2 on a ready base."""
+    ctl = ControlLoop(base, clock, cmd_timeout=0.6, stop_distance=0.3, max_v=0.5, max_omega=1.0, decel=0.3, **kw)
+    base._set_link_state(LinkState.READY)
+    return ctl
 
 
 def test_velocity_command_sent_then_zeroed_after_timeout() -> None:
@@ -215,8 +223,7 @@ def test_a_brief_veto_does_not_end_the_move() -> None:
 
 def test_braking_room_limits_speed_but_a_standing_robot_may_creep_up() -> None:
     base, clock = RecordingBase(), FakeClock()
-    ctl = ControlLoop(base, clock, cmd_timeout=0.6, stop_distance=0.3, max_v=0.5, max_omega=1.0, decel=0.3)
-    base._set_link_state(LinkState.READY)
+    ctl = braking(base, clock)
     ctl.set_velocity(0.4, 0.0)
     tick(base, clock, sonar=(0.6, 5.0), v=0.4)  # 0.3 m of room at 0.4 m/s: braking limits the speed
     assert 0.0 < base.drives[-1][0] < 0.4
@@ -238,8 +245,7 @@ class CoastingBase(RecordingBase):
 
 def test_near_an_echo_the_speed_still_stops_in_the_room_if_the_link_dies_now() -> None:
     base, clock = CoastingBase(), FakeClock()
-    ctl = ControlLoop(base, clock, cmd_timeout=0.6, stop_distance=0.3, max_v=0.5, max_omega=1.0, decel=0.3)
-    base._set_link_state(LinkState.READY)
+    ctl = braking(base, clock)
     for echo in (2.0, 1.2, 0.8, 0.5, 0.4):
         ctl.set_velocity(0.4, 0.0)
         tick(base, clock, sonar=(echo, 5.0), v=0.0)
@@ -249,9 +255,7 @@ def test_near_an_echo_the_speed_still_stops_in_the_room_if_the_link_dies_now() -
     assert base.drives[-1][0] < 0.05  # 10 cm of room: a crawl
     # Without the guard (control.coast_guard false) only braking counts: much faster at 1.2 m.
     base = CoastingBase()
-    fast = ControlLoop(base, clock, cmd_timeout=0.6, stop_distance=0.3, max_v=0.5, max_omega=1.0, decel=0.3,
-                       coast_guard=False)  # fmt: skip
-    base._set_link_state(LinkState.READY)
+    fast = braking(base, clock, coast_guard=False)
     fast.set_velocity(0.4, 0.0)
     tick(base, clock, sonar=(1.2, 5.0), v=0.0)
     assert base.drives[-1][0] == 0.4
@@ -260,9 +264,7 @@ def test_near_an_echo_the_speed_still_stops_in_the_room_if_the_link_dies_now() -
 def test_the_coast_guard_creeps_on_to_the_stop_distance_and_the_move_ends_blocked_there() -> None:
     base, clock = CoastingBase(), FakeClock()
     events: list[tuple[str, dict[str, object]]] = []
-    ctl = ControlLoop(base, clock, cmd_timeout=0.6, stop_distance=0.3, max_v=0.5, max_omega=1.0, decel=0.3,
-                      on_event=lambda k, d: events.append((k, d)))  # fmt: skip
-    base._set_link_state(LinkState.READY)
+    ctl = braking(base, clock, on_event=lambda k, d: events.append((k, d)))
     ctl.set_mode("auto")
     ctl.set_move(Move(x=2.0, y=0.0))
     tick(base, clock, 12, sonar=(0.31, 5.0), v=0.0)  # 1 cm of room: the guard allows less than a crawl
