@@ -225,12 +225,14 @@ class ControlLoop:
             # start again). Teleop is the operator's: the veto lasts as long as the flag.
             veto = "stall"
             v = min(0.0, v) * 0.5
-        if (v > 0 and self._front_min(st) < self.stop_distance) or (v < 0 and self._rear_min(st) < self.stop_distance):
+        # free distance on the side the robot would drive to (one pass over the discs per report)
+        free = self._front_min(st) if v > 0 else self._rear_min(st) if v < 0 else math.inf
+        if free < self.stop_distance:
             veto = veto or "sonar"
             v = 0.0
         if self.decel and v != 0.0:
             # Not only a veto at stop_distance: from speed the robot needs room to brake before it.
-            room = (self._front_min(st) if v > 0 else self._rear_min(st)) - self.stop_distance
+            room = free - self.stop_distance
             if math.isfinite(room):
                 # the latency term uses the speed the base has now (a standing robot may creep on)
                 coast = self.base.coast_time if self.coast_guard else 0.0
