@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -39,12 +40,16 @@ from mapping.camera import CameraMount, CameraPose, Intrinsics, camera_pose, pix
 from mapping.navpoly import (
     LocalPolygon,
     NavPolyParams,
+    agreed_ends,
+    evidence_ends,
     horizontal,
+    kept_ends,
     local_polygon,
     nav_polygon,
     points_in_star,
     ray_reach,
     swept_limit,
+    to_odometry,
 )
 from mapping.occupancy_fn import (
     GridParams,
@@ -176,6 +181,7 @@ class BoticelliMethod:
         self.blind = blind_distances(mount, intrinsics, self.tilt, p.navpoly.heights, p.stereo)
         self.last: BoticelliScan | None = None
         self._reverse = False  # direction of the next scan
+        self._ends: deque[F64] = deque(maxlen=max(1, self.params.navpoly.remember))  # odometry frame
 
     def _on_grid(self, a: F64) -> F64:
         step = self.params.head_step
@@ -273,7 +279,11 @@ class BoticelliMethod:
         reach = self.reach(frame, points, angles)
         blind = self.blind
         surface = self.surface(look.pose, points)
-        local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface)
+        remembered = self.remembered(look.pose, angles, reach)
+        local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface, remembered)
+        if reach is not None and p.navpoly.remember > 0:
+            ends = evidence_ends(angles, reach, ptu_xy, self.robot_radius, p.navpoly)
+            self._ends.append(to_odometry(look.pose, ends))
         navpoly = nav_polygon(look.pose, local, p.navpoly, float(np.max(blind)) if blind is not None else 0.0)
         t3 = time.perf_counter()
         timings = {"stereo": t1 - t0, "aln": t2 - t1, "navpoly": t3 - t2}
@@ -288,7 +298,9 @@ class BoticelliMethod:
                     for h in p.navpoly.heights
                 ]
             )
-            scan.grid_local = local_polygon(angles, gfree, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface)
+            scan.grid_local = local_polygon(
+                angles, gfree, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface, remembered
+            )
             timings["grid"] = time.perf_counter() - tg
             metrics["grid_bytes"] = grid.nbytes
         self.last = scan
@@ -309,6 +321,16 @@ class BoticelliMethod:
         dist = np.sqrt(np.maximum(phr[:, 2] ** 2 - phr[:, 1] ** 2, 0.0))
         nav = self.params.navpoly
         return ray_reach(angles, phr[:, 0], dist, nav.reach_window, nav.reach_lateral)
+
+    def remembered(self, pose: Pose2D, angles: F64, reach: F64 | None) -> F64 | None:
+        """The earlier scans' evidence ends (robot frame) this scan does not see past (`kept_ends`)."""
+        if reach is None or not self._ends or self.params.navpoly.remember <= 0:
+            return None
+        nav, ptu = self.params.navpoly, (self.mount.x, self.mount.y)
+        now = evidence_ends(angles, reach, ptu, self.robot_radius, nav)
+        groups = [local_to_robot(pose, e) for e in self._ends]
+        ends = agreed_ends(groups, now, nav.cap + self.robot_radius + nav.remember_clearance, nav.remember_agree)
+        return kept_ends(ends, angles, reach, ptu, self.robot_radius, nav)
 
     def surface(self, pose: Pose2D, points: F64) -> F64:
         """Depth points (robot frame, (M, 2)) at the polygon's heights within reach of the robot's

@@ -19,7 +19,15 @@ navigable, wherever there is no information, and its test area was walled with c
   `evidence_sweep_min` also bounds the swept disc like an obstacle would; a shorter one (a sector
   with no depth point at all, or only very near ones) bounds its own direction only, since one
   such direction would otherwise close half the polygon (the disc touches a point that near in
-  every direction towards it).
+  every direction towards it). Between rays the reach follows the straight line joining their
+  ends (`ray_reach`), so a plain wall at a slant bounds it where its base is.
+- Remembered evidence ends: beside a plain wall the camera sees no floor (its blind zone) and the
+  wall gives no depth, so the sector towards it has no evidence, bounds only its own directions,
+  and a move at a slant to the wall swept the body's side into it (cluttered, along the south
+  wall and into the corner of the L). Earlier scans, farther back, saw where the floor met that
+  wall: the evidence ends of the last `remember` scans (odometry frame) bound the swept disc as
+  well (with `remember_clearance`), where two scans' ends agree (`remember_agree`; a lone end is
+  a sparse patch of floor more often than a wall), until a scan sees `remember_margin` past one.
 - Blind zone: at each height the camera cannot see nearer than a known distance (`blind`); the
   fit there is extrapolation, so a free range shorter than that is taken as that distance.
 - Surface points: registered depth points at obstacle heights, where two or more agree, bound the
@@ -65,6 +73,11 @@ class NavPolyParams:
     obstacle_tol: float = 0.05  # an obstacle point needs its obstacle within the reach plus this [m]
     obstacle_before: float = 0.1  # surface points that place an obstacle point: this far before the
     obstacle_beyond: float = 0.4  # ... to this far beyond the unshrunk free range [m] (see above)
+    remember: int = 4  # evidence ends of this many earlier scans bound the swept disc (0 = off, see above)
+    remember_range: float = 2.0  # ... those this near the scan's PTU axis [m]
+    remember_margin: float = 0.05  # ... until a scan's evidence reaches this far past one [m]
+    remember_clearance: float = 0.03  # ... kept this much farther from the body than a surface point [m]
+    remember_agree: float = 0.06  # ... only where another scan's evidence ended this near [m]
 
 
 def horizontal(r: F64, h: float) -> F64:
@@ -105,22 +118,65 @@ def angle_gap(angles: F64, pans: F64) -> F64:
     return np.abs((pans[None, :] - angles[:, None] + math.pi) % (2 * math.pi) - math.pi)
 
 
-def ray_reach(angles: F64, pans: F64, dist: F64, window: float, lateral: float = math.inf) -> F64:
-    """Per direction (A,), how far the rays beside it went [m] (horizontal, from the PTU axis).
+def ray_reach(
+    angles: F64,
+    pans: F64,
+    dist: F64,
+    window: float,
+    lateral: float = math.inf,
+    resolution: float = math.radians(1.0),
+) -> F64:
+    """Per direction (A,), how far the scan's rays went there [m] (horizontal, from the PTU axis).
 
-    A ray end at pan p and horizontal distance D (M,) supports a direction within `window` of p
-    out to D, but not past where the direction is more than `lateral` [m] from the ray's line: an
-    obstacle that gave no depth point can hide between free rays only if it is narrower than the
-    gap between them.
+    Ray ends are the farthest point (pans, dist (M,)) per `resolution`-wide bin of pan. Between the
+    farthest end within `window` on either side of a direction, it is supported out to the straight
+    line joining them: a plain wall at a slant, which gives depth only where the floor meets it,
+    bounds every direction between its floor points where its base runs (the farthest ray within
+    the window, taken alone, reached up to 0.25 m past it). With ray ends on one side only, the
+    farthest of them. Never past where the direction is more than `lateral` [m] from the nearer
+    ray's line: an obstacle that gave no depth point can hide between free rays only if it is
+    narrower than the gap between them.
     """
-    d = angle_gap(angles, pans)
-    rows, cols = np.nonzero(d <= window)
-    dd = d[rows, cols]
-    with np.errstate(divide="ignore"):
-        side = np.where(dd > 0, lateral / np.sin(np.minimum(dd, math.pi / 2)), np.inf)
-    out = np.zeros(len(angles))
-    np.maximum.at(out, rows, np.minimum(dist[cols], side))
-    return out
+    a = (np.asarray(angles, dtype=np.float64) + math.pi) % (2 * math.pi) - math.pi
+    if not len(pans):
+        return np.zeros(len(a))
+    nb = round(2 * math.pi / resolution)
+    p = (np.asarray(pans, dtype=np.float64) + math.pi) % (2 * math.pi) - math.pi
+    d = np.asarray(dist, dtype=np.float64)
+    k = np.floor((p + math.pi) / resolution).astype(np.int64) % nb
+    order = np.lexsort((d, k))  # by bin, farthest last
+    last = np.r_[k[order][1:] != k[order][:-1], True]
+    end, pan = np.zeros(nb), np.zeros(nb)
+    end[k[order][last]], pan[k[order][last]] = d[order][last], p[order][last]
+    b = np.floor((a + math.pi) / resolution).astype(np.int64) % nb
+    w = max(1, math.ceil(window / resolution))
+    bins = (b[:, None] + np.arange(-w, w + 1)[None, :]) % nb
+    rows = np.arange(len(a))
+
+    def side(sign: int) -> tuple[F64, F64, F64]:
+        """The farthest end within the window on one side: (dist (0 = none), pan, angular gap)."""
+        gap = (sign * (pan[bins] - a[:, None])) % (2 * math.pi)
+        dd = np.where((end[bins] > 0) & (gap <= window), end[bins], 0.0)
+        j = np.argmax(dd, axis=1)
+        g = gap[rows, j]
+        with np.errstate(divide="ignore"):
+            cap = np.where(g > 0, lateral / np.sin(np.minimum(g, math.pi / 2)), np.inf)
+        return dd[rows, j], pan[bins[rows, j]], cap
+
+    d0, p0, c0 = side(-1)
+    d1, p1, c1 = side(1)
+    # where the direction crosses the line between the two ends: s u = E0 + t (E1 - E0)
+    e0 = d0[:, None] * np.column_stack([np.cos(p0), np.sin(p0)])
+    e1 = d1[:, None] * np.column_stack([np.cos(p1), np.sin(p1)])
+    de = e1 - e0
+    den = np.cos(a) * de[:, 1] - np.sin(a) * de[:, 0]
+    num = e0[:, 0] * de[:, 1] - e0[:, 1] * de[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        line = np.where(np.abs(den) > 1e-12, num / den, np.minimum(d0, d1))
+    line = np.clip(line, 0.0, np.maximum(d0, d1))  # on the segment: no farther than its ends
+    both = (d0 > 0) & (d1 > 0)
+    one = np.maximum(np.minimum(d0, c0), np.minimum(d1, c1))
+    return np.asarray(np.where(both, np.minimum(line, np.maximum(c0, c1)), one))
 
 
 def local_polygon(
@@ -132,12 +188,14 @@ def local_polygon(
     reach: F64 | None = None,
     blind: F64 | None = None,
     surface: F64 | None = None,
+    remembered: F64 | None = None,
 ) -> LocalPolygon:
     """Intersect per-height free distances (H, A) (horizontal, from the PTU axis), shrink, cap.
 
     `reach` (A,) is the evidence reach (see `ray_reach` and the module notes); `blind` (H,) the
     nearest distance the camera sees at each height; `surface` (M, 2) registered surface points
-    (robot frame) that bound the disc too. The robot stands where it is, so its own
+    (robot frame) that bound the disc too, as do `remembered` (M, 2) evidence ends of earlier scans
+    (robot frame, see `kept_ends`). The robot stands where it is, so its own
     disc is free: free distances are at least the radius (an occupancy fit that reaches the
     robot's body is extrapolating into the camera's blind zone).
     """
@@ -166,8 +224,63 @@ def local_polygon(
     # points beyond the cap plus the radius cannot stop a disc that goes no farther than the cap
     boundary = boundary[np.hypot(boundary[:, 0], boundary[:, 1]) < params.cap + robot_radius]
     dist = np.minimum(swept_limit(pans, boundary, robot_radius, params.cap), radial)
+    if remembered is not None and len(remembered):
+        # with a clearance: where a floor point met a wall, seen from farther, moved by the odometry since
+        rr = robot_radius + params.remember_clearance
+        ends = np.asarray(remembered, dtype=np.float64).reshape(-1, 2)
+        ends = ends[np.hypot(ends[:, 0], ends[:, 1]) < params.cap + rr]
+        dist = np.minimum(dist, swept_limit(pans, ends, rr, params.cap))
     surf = None if surface is None else np.asarray(surface, dtype=np.float64).reshape(-1, 2) - ptu
     return LocalPolygon(pans, dist, free, reach, (float(ptu[0]), float(ptu[1])), robot_radius, seen, surf)
+
+
+def evidence_ends(angles: F64, reach: F64, ptu: tuple[float, float], radius: float, params: NavPolyParams) -> F64:
+    """Where this scan's evidence ends (robot frame, (M, 2)): the reach per direction, outside the
+    body and within `remember_range`."""
+    r = np.asarray(reach, dtype=np.float64)
+    sel = (r > radius) & (r < params.remember_range)
+    return np.asarray(ptu) + r[sel, None] * np.column_stack([np.cos(angles[sel]), np.sin(angles[sel])])
+
+
+def agreed_ends(groups: list[F64], current: F64, near: float, agree: float) -> F64:
+    """The ends of earlier scans (`groups`, robot frame (M_k, 2) each) within `near` [m] of the robot
+    that an end of another scan (another group or this scan's `current`) lies within `agree` [m]
+    of: where several views saw the evidence end (a wall's base), not a sparse patch of floor."""
+    pts, tag = [], []
+    for k, g in enumerate([*groups, current]):
+        g = np.asarray(g, dtype=np.float64).reshape(-1, 2)
+        g = g[np.hypot(g[:, 0], g[:, 1]) < near + agree]
+        pts.append(g)
+        tag.append(np.full(len(g), k))
+    p, t = np.concatenate(pts), np.concatenate(tag)
+    mine = (t < len(groups)) & (np.hypot(p[:, 0], p[:, 1]) < near)
+    if not mine.any():
+        return np.zeros((0, 2))
+    q = p[mine]
+    d2 = ((q[:, None, :] - p[None, :, :]) ** 2).sum(axis=2)
+    other = t[mine][:, None] != t[None, :]
+    return q[(other & (d2 <= agree**2)).any(axis=1)]
+
+
+def kept_ends(
+    ends: F64, angles: F64, reach: F64, ptu: tuple[float, float], radius: float, params: NavPolyParams
+) -> F64:
+    """Earlier scans' evidence ends (robot frame (M, 2)) this scan does not see past.
+
+    An end is dropped where this scan's reach in its direction goes `remember_margin` beyond it, or
+    where it lies within the body (the robot stands there: drift or a wrong end).
+    """
+    e = np.asarray(ends, dtype=np.float64).reshape(-1, 2)
+    if not len(e):
+        return e
+    q = e - np.asarray(ptu)
+    d = np.hypot(q[:, 0], q[:, 1])
+    order = np.argsort(angles)
+    i = np.searchsorted(angles[order], np.arctan2(q[:, 1], q[:, 0])) % len(angles)
+    # the smaller reach of the two bracketing directions: the end is passed only if both pass it
+    r = np.minimum(np.asarray(reach)[order][i], np.asarray(reach)[order][(i - 1) % len(angles)])
+    keep = (r < d + params.remember_margin) & (np.hypot(e[:, 0], e[:, 1]) > radius)
+    return e[keep]
 
 
 def _interp(local: LocalPolygon, values: F64, a: F64) -> F64:

@@ -12,8 +12,10 @@ from hypothesis import strategies as st
 from mapping.navpoly import (
     LocalPolygon,
     NavPolyParams,
+    evidence_ends,
     horizontal,
     inside_polygon,
+    kept_ends,
     local_polygon,
     nav_polygon,
     points_in_star,
@@ -192,6 +194,73 @@ def test_ray_reach_window_and_lateral_limit() -> None:
     assert reach[2] == pytest.approx(0.15 / math.sin(math.radians(4.5)))
     assert reach[3] == 0.0  # outside the window
     assert reach[4] == pytest.approx(reach[2])
+
+
+def wall_floor_points(y: float, x0: float, x1: float, step: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """Where a plain wall along y (robot frame) meets a textured floor: the only depth it gives."""
+    x = np.arange(x0, x1, step)
+    return np.arctan2(np.full_like(x, y), x), np.hypot(x, y)
+
+
+def wall_limit(angles: np.ndarray, y: float, radius: float, cap: float) -> np.ndarray:
+    """The true swept limit of the disc against the wall line y (all x)."""
+    xs = np.arange(-3.0, 3.0, 0.005)
+    return swept_limit(angles, np.column_stack([xs, np.full_like(xs, y)]), radius, cap)
+
+
+def test_ray_reach_between_floor_points_stops_at_a_slanted_plain_wall() -> None:
+    # the wall 0.4 m to the right; its base is seen from 0.3 to 2 m ahead (-53 to -11 deg)
+    pans, dist = wall_floor_points(-0.4, 0.3, 2.0)
+    a = np.radians(np.arange(-50.0, -13.0, 1.0))
+    reach = ray_reach(a, pans, dist, math.radians(5.0), 0.15)
+    along = 0.4 / np.sin(-a)  # the wall's base along each direction
+    # every direction ends at the wall (the farthest ray within 5 deg, taken alone, went up to
+    # 0.17 m past it: at -30 deg the ray at -25 deg ends 0.95 m out, the wall is 0.8 m along -30)
+    assert np.all(reach <= along + 0.01) and np.all(reach >= along - 0.03)
+
+
+def test_remembered_evidence_ends_keep_the_disc_off_a_plain_wall_beside_it() -> None:
+    """Beside a plain wall the scan sees neither wall nor floor (blind zone): no evidence there, so
+    the sector bounds only its own directions and a move at a slant swept the body into the wall.
+    An earlier scan 0.6 m back saw where the floor met it; its ends bound the sweep."""
+    r, y = 0.2, -0.4
+    free = np.full((1, 360), 3.0)
+    # this scan: floor points far ahead and behind only (|bearing| < 40 deg or > 140 deg at the wall)
+    pans, dist = wall_floor_points(y, 0.48, 2.5)
+    back_p, back_d = wall_floor_points(y, -2.5, -0.48)
+    left = np.radians(np.arange(-180.0, 180.0, 0.5))
+    left = left[(left > 0.05)]
+    p_all = np.concatenate([pans, back_p, left])
+    d_all = np.concatenate([dist, back_d, np.full(len(left), 2.5)])
+    reach = ray_reach(ANG, p_all, d_all, math.radians(5.0), 0.15)
+    assert reach[(-math.radians(45) > ANG) & (-math.radians(135) < ANG)].max() == 0.0  # the blind sector
+    p = NavPolyParams(cap=1.0)
+    truth = wall_limit(ANG, y, r, 1.0)
+    alone = local_polygon(ANG, free, (0.0, 0.0), r, p, reach)
+    slant = (-math.radians(40) < ANG) & (-math.radians(20) > ANG)
+    assert np.any(alone.dist[slant] > truth[slant] + 0.05)  # the hazard: the side sweeps into the wall
+    # the scan from 0.6 m back (robot frame of now: its PTU at x = -0.6) saw the wall base ahead of it
+    pe, de = wall_floor_points(y, -0.6 + 0.48, 2.0)
+    ends_then = np.column_stack([de * np.cos(pe), de * np.sin(pe)])  # its robot frame
+    earlier = ray_reach(ANG, pe, de, math.radians(5.0), 0.15)
+    ends = evidence_ends(ANG, earlier, (0.0, 0.0), r, p) + np.array([-0.6, 0.0])
+    assert len(ends) and len(ends_then)
+    kept = kept_ends(ends, ANG, reach, (0.0, 0.0), r, p)
+    assert np.all(np.abs(kept[:, 1] - y) < 0.02)  # those on the wall, not those this scan sees past
+    both = local_polygon(ANG, free, (0.0, 0.0), r, p, reach, remembered=kept)
+    assert np.all(both.dist <= truth + 0.02)
+    assert both.dist[np.argmin(np.abs(ANG))] >= 0.9  # along the wall it still goes
+
+
+def test_kept_ends_drops_what_this_scan_sees_past_and_what_the_body_covers() -> None:
+    p = NavPolyParams()
+    reach = np.zeros(360)
+    reach[170:190] = 2.0  # this scan sees 2 m out ahead (around 0 deg)
+    ends = np.array([[1.0, 0.0], [1.98, 0.0], [0.0, 1.0], [0.1, 0.05]])
+    kept = kept_ends(ends, ANG, reach, (0.0, 0.0), 0.2, p)
+    # seen past (1 m < 2 m); within the margin of this scan's own end (kept); no evidence there (kept);
+    # inside the body (dropped)
+    assert kept.tolist() == [[1.98, 0.0], [0.0, 1.0]]
 
 
 def test_a_newer_polygon_clears_the_obstacle_points_it_saw_as_free() -> None:
