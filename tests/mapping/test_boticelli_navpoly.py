@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from mapping.navpoly import (
     LocalPolygon,
     NavPolyParams,
+    agreed_ends,
     evidence_ends,
     horizontal,
     inside_polygon,
@@ -281,3 +282,16 @@ def test_the_blind_zone_clears_nothing() -> None:
     nav = NavPolygon(Pose2D(0.0, 0.0, 0.0), sq, np.zeros((0, 2)), np.zeros((0, 2)), unseen_within=0.5)
     pts = np.array([[0.3, 0.0], [0.0, -0.45], [0.7, 0.0]])
     assert seen_free(pts, nav, radius=0.2).tolist() == [False, False, True]
+
+
+def test_only_evidence_ends_another_scan_agrees_on_are_remembered() -> None:
+    wall = np.column_stack([np.linspace(0.0, 1.0, 21), np.full(21, -0.4)])
+    lone = np.array([[0.5, 0.5]])  # a sparse patch of floor ended one scan's evidence here
+    far = np.array([[3.0, 0.0]])
+    older = np.vstack([wall[::2], lone, far])
+    newer = wall[1::2] + np.array([0.005, 0.0])
+    kept = agreed_ends([older, newer], np.zeros((0, 2)), near=1.5, agree=0.06)
+    assert len(kept) == 21 and not np.any(np.all(kept == lone[0], axis=1))  # every wall end, not the lone one
+    # this scan's own ends support earlier ones, but are not returned (they bound the disc already)
+    kept = agreed_ends([older], wall[1::2], near=1.5, agree=0.06)
+    assert len(kept) == 11 and np.all(kept[:, 1] == -0.4)
