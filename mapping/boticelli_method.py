@@ -279,11 +279,12 @@ class BoticelliMethod:
         reach = self.reach(frame, points, angles)
         blind = self.blind
         surface = self.surface(look.pose, points)
-        remembered = self.remembered(look.pose, angles, reach)
-        local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface, remembered)
+        remembered = None
         if reach is not None and p.navpoly.remember > 0:
             ends = evidence_ends(angles, reach, ptu_xy, self.robot_radius, p.navpoly)
+            remembered = self.remembered(look.pose, angles, reach, ends)
             self._ends.append(to_odometry(look.pose, ends))
+        local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface, remembered)
         navpoly = nav_polygon(look.pose, local, p.navpoly, float(np.max(blind)) if blind is not None else 0.0)
         t3 = time.perf_counter()
         timings = {"stereo": t1 - t0, "aln": t2 - t1, "navpoly": t3 - t2}
@@ -322,12 +323,12 @@ class BoticelliMethod:
         nav = self.params.navpoly
         return ray_reach(angles, phr[:, 0], dist, nav.reach_window, nav.reach_lateral)
 
-    def remembered(self, pose: Pose2D, angles: F64, reach: F64 | None) -> F64 | None:
-        """The earlier scans' evidence ends (robot frame) this scan does not see past (`kept_ends`)."""
-        if reach is None or not self._ends or self.params.navpoly.remember <= 0:
+    def remembered(self, pose: Pose2D, angles: F64, reach: F64, now: F64) -> F64 | None:
+        """The earlier scans' evidence ends (robot frame) that another scan's (or this scan's ends
+        `now`) agree on and this scan does not see past (`agreed_ends`, `kept_ends`)."""
+        if not self._ends:
             return None
         nav, ptu = self.params.navpoly, (self.mount.x, self.mount.y)
-        now = evidence_ends(angles, reach, ptu, self.robot_radius, nav)
         groups = [local_to_robot(pose, e) for e in self._ends]
         ends = agreed_ends(groups, now, nav.cap + self.robot_radius + nav.remember_clearance, nav.remember_agree)
         return kept_ends(ends, angles, reach, ptu, self.robot_radius, nav)
