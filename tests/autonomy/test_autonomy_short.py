@@ -21,9 +21,10 @@ async def test_focus_pioneer_reaches_the_office_goal_without_collision(tmp_path:
     w = load_world(Path("config/worlds/office.yaml"))
     assert w.goal is not None
     start_gap = math.hypot(w.goal.x - w.start.x, w.goal.y - w.start.y) - GOAL_HALF_SIZE - 0.26
-    # the acceptance budget: office/focus took 19-60 cycles over seeds 0-9 (28 mean; seed 0 23 in the
-    # batch, 31+ in one CI run with the sonar grid's detours)
-    r = await run_once("office", "focus", 0, budget_cycles=60, time_scale=2.0, state_dir=tmp_path)
+    # the acceptance budget (80): office/focus took 19-60 cycles over seeds 0-9 (28 mean); seed 0 alone
+    # varies with the daemon's timing: 23 in a batch, 31 and 44 in single runs, and one CI run was
+    # still 2.45 m off at 60 (the sonar grid's detours)
+    r = await run_once("office", "focus", 0, budget_cycles=80, time_scale=2.0, state_dir=tmp_path)
     print(f"\noffice/focus: gap {r.distance:.2f} m, {r.collisions} collisions, {r.cycles} cycles, "
           f"{r.sim_time:.0f} s simulated, {r.wall_time:.0f} s ({r.reason})")  # fmt: skip
     assert r.collisions == 0
