@@ -53,7 +53,11 @@ NO_WAY_EXPLORE = 2  # auto-mode cycles without a way to the goal before explorin
 FRONTIER_GIVE_UP = 3  # LOOKs taken within FRONTIER_REACH of a frontier point before it is given up
 FRONTIER_REACH = 0.6  # [m] (it lies behind something the robot cannot pass or see past)
 GOAL_POST_RADIUS = 0.5 * math.sqrt(2) * GoalParams().width  # [m] the goal post's footprint, a circle round its square
-GOAL_SNAP = 1.0  # [m] a goal post sighted this near a commanded goal is that goal
+GOAL_SNAP = 1.0  # [m] a goal post sighted this near a commanded goal is that goal ...
+# ... plus this share of the path driven since the command: the commanded point carries the odometry
+# drift of that path (heading drift makes it grow faster than the path; a cluttered run's 15 m
+# drifted 1.4 m)
+GOAL_SNAP_PER_M = 0.1
 SONAR_GOAL_SNAP = 0.3  # [m] an echo this near where the goal post's face should be is the post
 LOOK_TIMEOUT = 60.0  # [s] a full 15-position PTU scan at real speeds stays well under this
 
@@ -106,6 +110,8 @@ class Cycle:
         self.goal_source = ""  # "command" (cmd/goal) or "detected" (the goal post seen in a frame)
         self.goal_sightings: list[tuple[float, float]] = []
         self.goal_commanded: tuple[float, float] | None = None  # as cmd/goal gave it (odometry frame)
+        self.path_since_goal = 0.0  # [m] driven (LOOK to LOOK) since the goal was commanded
+        self._last_look_xy: tuple[float, float] | None = None
         self.route: list[Pose2D] | None = None  # eval: visit these (odometry frame) in order
         self.route_done = asyncio.Event()
         self.on_record: Callable[[CycleRecord], None] | None = None
@@ -333,16 +339,26 @@ class Cycle:
         self.goal = self.goal_commanded = (x, y)
         self.goal_source = "command"
         self.goal_sightings.clear()
+        self.path_since_goal = 0.0
+
+    def goal_snap(self) -> float:
+        """[m] how far from the commanded goal a sighting of the goal post is still taken as it."""
+        return GOAL_SNAP + GOAL_SNAP_PER_M * self.path_since_goal
 
     def _look_for_goal(self, look: Look) -> None:
         """Template-match the goal post. A sighting sets the goal when none was commanded; near a
-        commanded goal (within GOAL_SNAP) it refines it: the commanded point carries the odometry
+        commanded goal (within `goal_snap`) it refines it: the commanded point carries the odometry
         drift of the whole run, a sighting only the drift since it was taken."""
-        # a commanded goal is only sought where a sighting would count (within GOAL_SNAP of it):
+        xy = (look.pose.x, look.pose.y)
+        if self._last_look_xy is not None:
+            self.path_since_goal += math.dist(xy, self._last_look_xy)
+        self._last_look_xy = xy
+        # a commanded goal is only sought where a sighting would count (within the snap radius):
         # a fraction of the columns and scales of the whole search
         prior = None
+        snap = self.goal_snap()
         if self.goal_source == "command" and self.goal_commanded is not None:
-            prior = GoalPrior(*self.goal_commanded, GOAL_SNAP)
+            prior = GoalPrior(*self.goal_commanded, snap)
         views = look.views if len(look.views) <= 2 else look.views[::2]  # one frame of each stereo pair
         for v in views:
             s = detect_goal(v.image, v.intrinsics, v.camera_pose(), prior=prior)
@@ -351,7 +367,7 @@ class Cycle:
             self.goal_sightings.append((s.x, s.y))
             if self.goal_source == "command" and self.goal_commanded is not None:
                 cx, cy = self.goal_commanded
-                near = [p for p in self.goal_sightings[-10:] if math.hypot(p[0] - cx, p[1] - cy) <= GOAL_SNAP]
+                near = [p for p in self.goal_sightings[-10:] if math.hypot(p[0] - cx, p[1] - cy) <= snap]
                 if near:
                     pts = np.array(near[-5:])
                     self.goal = (float(np.median(pts[:, 0])), float(np.median(pts[:, 1])))

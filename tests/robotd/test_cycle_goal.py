@@ -64,3 +64,21 @@ def test_without_a_command_the_sighting_is_the_goal(look: Look) -> None:
     c._look_for_goal(look)
     assert c.goal is not None and math.hypot(*c.goal) < 0.08
     assert c.goal_source == "detected" and events == ["goal_seen"]
+
+
+def test_the_snap_radius_grows_with_the_path_driven_since_the_command(look: Look) -> None:
+    """A long drive drifts the commanded point by more than the 1 m snap: the post, sighted 1.6 m
+    from it, is still the goal once the robot has driven far enough for that drift."""
+    c, _ = cycle()
+    c.set_goal(1.3, -0.9)  # 1.58 m off the post
+    c._look_for_goal(look)
+    assert c.goal == (1.3, -0.9)  # no path driven yet: too far to be it
+    # LOOKs 6 m apart (blank frames: no sighting), then the one that sees the post: 24 m driven
+    for x in (3.5, -2.5, 3.5):
+        pose = Pose2D(x, 0.3, 0.0)
+        c._look_for_goal(Look(views=(View(np.zeros((480, 640, 3), np.uint8), 0.0, pose, INTR, MOUNT),), pose=pose))
+    c._look_for_goal(look)
+    assert c.path_since_goal == pytest.approx(24.0)
+    assert c.goal is not None and math.hypot(*c.goal) < 0.08
+    c.set_goal(1.3, -0.9)  # a new command starts from its own point again
+    assert c.goal_snap() == pytest.approx(1.0)
