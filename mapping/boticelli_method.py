@@ -55,9 +55,9 @@ from mapping.occupancy_fn import (
     GridParams,
     OccupancyFunction,
     OccupancyParams,
+    OccupancyTrainer,
     ScanFrame,
     VoxelGrid,
-    fit_occupancy,
     grid_free_range,
     grid_from_points,
     training_samples,
@@ -152,6 +152,23 @@ class BoticelliScan:
     grid_local: LocalPolygon | None = None
 
 
+@dataclass(eq=False)
+class _ScanWork:
+    """A scan integrated pair by pair: its views so far, their depth features and the ALN training."""
+
+    pose: Pose2D
+    frame: ScanFrame
+    trainer: OccupancyTrainer
+    views: list[View] = field(default_factory=list)
+    kept: list[DepthFeatures] = field(default_factory=list)
+    cams: list[F64] = field(default_factory=list)
+    pts: list[F64] = field(default_factory=list)
+    ev: list[F64] = field(default_factory=list)
+    sig: list[F64] = field(default_factory=list)
+    stereo_s: float = 0.0
+    aln_s: float = 0.0
+
+
 class BoticelliMethod:
     """Single-camera PTU stereo + ALN occupancy function + navigation polygon."""
 
@@ -180,6 +197,7 @@ class BoticelliMethod:
         self.tilt2 = float(self._on_grid(np.array([drop_tilt(mount, self.tilt, p.drop)]))[0])
         self.blind = blind_distances(mount, intrinsics, self.tilt, p.navpoly.heights, p.stereo)
         self.last: BoticelliScan | None = None
+        self._work: _ScanWork | None = None  # the scan `prepare` is integrating
         self._reverse = False  # direction of the next scan
         self._ends: deque[F64] = deque(maxlen=max(1, self.params.navpoly.remember))  # odometry frame
 
@@ -216,9 +234,16 @@ class BoticelliMethod:
             pairs.append((a, b))
         return pairs
 
-    def think(self, look: Look) -> MapUpdate:
-        p = self.params
-        t0 = time.perf_counter()
+    def _work_for(self, look: Look) -> _ScanWork:
+        """The scan being integrated for this LOOK: the one `prepare` began on its first views, or a new one."""
+        w = self._work
+        if (
+            w is not None
+            and w.pose == look.pose
+            and len(w.views) <= len(look.views)
+            and all(a is b for a, b in zip(w.views, look.views, strict=False))
+        ):
+            return w
         c, s = math.cos(look.pose.heading), math.sin(look.pose.heading)
         centre = np.array(
             [
@@ -228,10 +253,14 @@ class BoticelliMethod:
             ]
         )
         frame = ScanFrame(centre, look.pose.heading)
-        pairs = self._pairs(look.views)
-        kept: list[DepthFeatures] = []
-        cams, pts, ev, sig = [], [], [], []
-        for a, b in pairs:
+        self._work = _ScanWork(look.pose, frame, OccupancyTrainer(frame, self.params.occupancy))
+        return self._work
+
+    def _integrate(self, work: _ScanWork, views: Sequence[View]) -> None:
+        """Depth and ALN training of every complete pair in `views` not yet integrated."""
+        p = self.params
+        for a, b in self._pairs(views)[len(work.views) // 2 :]:
+            t0 = time.perf_counter()
             i = int(np.argmin(np.abs(_wrap(self.pans - a.pan))))
             lo, hi = self._sector(i)
             intr = reduced_intrinsics(a.intrinsics, p.stereo.reduce)
@@ -241,30 +270,55 @@ class BoticelliMethod:
             ulo = intr.cx + intr.fx * math.tan(max(lo * slack, -1.5))
             uhi = intr.cx + intr.fx * math.tan(min(hi * slack, 1.5))
             df = depth_from_pair(a, b, p.stereo, (ulo, uhi))
-            az = _wrap(frame.to_phr(df.points)[:, 0] - a.pan)
+            az = _wrap(work.frame.to_phr(df.points)[:, 0] - a.pan)
             keep = (az >= lo) & (az <= hi)
-            kept.append(df)
-            cams.append(np.broadcast_to(df.camera, (int(keep.sum()), 3)))
-            pts.append(df.points[keep])
-            ev.append(df.evidence[keep])
-            sig.append(df.sigma_r[keep])
-        t1 = time.perf_counter()
-        cameras = np.concatenate(cams) if cams else np.zeros((0, 3))
-        points = np.concatenate(pts) if pts else np.zeros((0, 3))
-        evidence = np.concatenate(ev) if ev else np.zeros(0)
-        sigma_r = np.concatenate(sig) if sig else np.zeros(0)
+            work.kept.append(df)
+            work.cams.append(np.broadcast_to(df.camera, (int(keep.sum()), 3)))
+            work.pts.append(df.points[keep])
+            work.ev.append(df.evidence[keep])
+            work.sig.append(df.sigma_r[keep])
+            t1 = time.perf_counter()
+            if keep.any():
+                X, y = training_samples(work.frame, work.cams[-1], work.pts[-1], work.ev[-1], work.sig[-1],
+                                        p.occupancy.sensor)  # fmt: skip
+                work.trainer.add(X, y, int(keep.sum()))
+            work.views.extend((a, b))
+            work.stereo_s += t1 - t0
+            work.aln_s += time.perf_counter() - t1
+
+    def prepare(self, look: Look) -> None:
+        """Integrate the pairs captured so far while the scan goes on (the daemon calls this in a
+        worker thread between captures). `think` on the whole LOOK then finishes what is left; its
+        result is the same whether or not, and however often, this ran."""
+        self._integrate(self._work_for(look), look.views)
+
+    def think(self, look: Look) -> MapUpdate:
+        p = self.params
+        t0 = time.perf_counter()
+        work = self._work_for(look)
+        prepared = len(work.views) // 2
+        stereo0 = work.stereo_s
+        self._integrate(work, look.views)
+        self._work = None
+        frame, kept = work.frame, work.kept
+        cameras = np.concatenate(work.cams) if work.cams else np.zeros((0, 3))
+        points = np.concatenate(work.pts) if work.pts else np.zeros((0, 3))
+        evidence = np.concatenate(work.ev) if work.ev else np.zeros(0)
+        sigma_r = np.concatenate(work.sig) if work.sig else np.zeros(0)
         metrics: dict[str, Any] = {
-            "pairs": len(pairs),
+            "pairs": len(kept),
+            "prepared_pairs": prepared,
             "candidates": int(sum(d.n_candidates for d in kept)),
             "tracked": int(sum(len(d.r) for d in kept)),
             "features": len(points),
             "seen_twice": self.seen_twice,
+            # the whole scan's depth and training time, including what ran during the LOOK
+            "stereo_total_s": round(work.stereo_s, 4),
+            "aln_total_s": round(work.aln_s, 4),
         }
-        occ: OccupancyFunction | None = None
         angles = np.linspace(-math.pi, math.pi, p.navpoly.n_angles, endpoint=False)
-        if len(points) >= 10:
-            X, y = training_samples(frame, cameras, points, evidence, sigma_r, p.occupancy.sensor)
-            occ = fit_occupancy(frame, X, y, p.occupancy)
+        occ = work.trainer.finish()
+        if occ is not None:
             metrics |= {
                 "samples": occ.n_samples,
                 "aln_leaves": occ.aln.n_leaves,
@@ -287,7 +341,9 @@ class BoticelliMethod:
         local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface, remembered)
         navpoly = nav_polygon(look.pose, local, p.navpoly, float(np.max(blind)) if blind is not None else 0.0)
         t3 = time.perf_counter()
-        timings = {"stereo": t1 - t0, "aln": t2 - t1, "navpoly": t3 - t2}
+        # this THINK's share (the pairs `prepare` integrated during the LOOK are in the metrics)
+        stereo_now = work.stereo_s - stereo0
+        timings = {"stereo": stereo_now, "aln": t2 - t0 - stereo_now, "navpoly": t3 - t2}
         scan = BoticelliScan(frame, kept, cameras, points, evidence, sigma_r, occ, local)
         if p.grid_baseline and len(points):
             tg = time.perf_counter()

@@ -8,7 +8,7 @@ and the daemon map it into the world frame with the start pose. Methods never se
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -139,4 +139,16 @@ class MappingMethod(Protocol):
 
     def think(self, look: Look) -> MapUpdate:
         """Integrate one LOOK (runs in a worker thread: no I/O, no asyncio)."""
+        ...
+
+
+@runtime_checkable
+class PreparingMethod(Protocol):
+    """A method that can begin a LOOK's work while the head is still moving (optional)."""
+
+    name: str
+
+    def prepare(self, look: Look) -> None:
+        """Integrate the views captured so far (worker thread, between captures). `think` on the
+        whole LOOK must give the same result whether or not, and however often, this ran."""
         ...

@@ -28,7 +28,17 @@ from mapping.camera import CameraMount, Intrinsics
 from mapping.goal_detect import GoalParams, GoalPrior, detect_goal
 from mapping.navpoly import inside_polygon, seen_free
 from mapping.sonar_grid import SonarGrid
-from mapping.types import Feature, HeadPose, Look, MappingMethod, MapUpdate, OccupancyGrid, Pose2D, View
+from mapping.types import (
+    Feature,
+    HeadPose,
+    Look,
+    MappingMethod,
+    MapUpdate,
+    OccupancyGrid,
+    Pose2D,
+    PreparingMethod,
+    View,
+)
 from planning.coverage import FloorCoverage
 from planning.rewards import occupied_points, thin_points
 from planning.types import Plan, PlanInput, Planner
@@ -161,16 +171,35 @@ class Cycle:
         views: list[View] = []
         ptu = self.devices.ptu
         reqs = self.head_requests()
-        async with asyncio.timeout(LOOK_TIMEOUT * max(1.0, 1.0 / self.clock.scale)):
-            if not reqs:
-                views.append(self._view(await self.capture(), *self._head_angles()))
-            else:
-                for hp in reqs:
-                    # stamp the frame with where the head is (the unit's step rounds the request:
-                    # at stereo baselines of 2 cm a rounding of 0.05 deg is several % of depth)
-                    pan, tilt = await ptu.move_to(hp.pan, hp.tilt, wait=True)
-                    views.append(self._view(await self.capture(), pan, tilt))
+        # methods that integrate a scan's views while the head moves on (Boticelli: depth and ALN
+        # training pair by pair); one call at a time in a worker thread, each on all views so far
+        early: list[PreparingMethod] = [m for m in self.methods if isinstance(m, PreparingMethod) and m.look_request()]
+        pending: asyncio.Future[None] | None = None
+        try:
+            async with asyncio.timeout(LOOK_TIMEOUT * max(1.0, 1.0 / self.clock.scale)):
+                if not reqs:
+                    views.append(self._view(await self.capture(), *self._head_angles()))
+                else:
+                    for hp in reqs:
+                        # stamp the frame with where the head is (the unit's step rounds the request:
+                        # at stereo baselines of 2 cm a rounding of 0.05 deg is several % of depth)
+                        pan, tilt = await ptu.move_to(hp.pan, hp.tilt, wait=True)
+                        views.append(self._view(await self.capture(), pan, tilt))
+                        if early and (pending is None or pending.done()):
+                            so_far = Look(views=tuple(views), pose=pose)
+                            pending = asyncio.ensure_future(asyncio.to_thread(self._prepare, early, so_far))
+        finally:
+            if pending is not None:  # never THINK (or LOOK again) while a method is still integrating
+                await asyncio.wait([pending])
         return Look(views=tuple(views), pose=pose)
+
+    def _prepare(self, methods: list[PreparingMethod], look: Look) -> None:
+        """Worker thread, during a LOOK: the methods integrate the views so far (THINK redoes what fails)."""
+        for m in methods:
+            try:
+                m.prepare(look)
+            except Exception as exc:  # a bad pair must not end the LOOK: THINK meets it again
+                self.event("prepare_failed", {"method": m.name, "error": f"{type(exc).__name__}: {exc}"})
 
     def _head_angles(self) -> tuple[float, float]:
         ptu = self.devices.ptu

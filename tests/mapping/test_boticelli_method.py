@@ -144,3 +144,24 @@ def test_views_must_come_in_pairs() -> None:
     up = m.think(Look(tuple(views), pose))
     assert up.navpoly is not None
     assert np.allclose(up.navpoly.polygon, 0.0) and up.metrics["features"] == 0
+
+
+def test_preparing_during_the_look_gives_the_same_think(arena: World) -> None:
+    """The daemon calls `prepare` on the views captured so far, whenever its worker is free; THINK on
+    the whole LOOK must not depend on how often that ran, and a prepared scan of another LOOK is dropped."""
+    pose = Pose2D(1.4, 2.2, math.radians(-30))
+    ren = Renderer(arena, INTR)
+    alone, early = BoticelliMethod(PARAMS, INTR), BoticelliMethod(PARAMS, INTR)
+    views = scan_views(ren, alone, pose, INTR, np.random.default_rng(3))
+    ref = alone.think(Look(tuple(views), pose))
+    other = Pose2D(2.0, 1.0, 0.0)
+    early.prepare(Look(tuple(scan_views(ren, early, other, INTR, np.random.default_rng(4))[:6]), other))
+    for n in (1, 2, 5, 6, 14, 29):  # odd counts: an unpaired last view waits for its partner
+        early.prepare(Look(tuple(views[:n]), pose))
+    up = early.think(Look(tuple(views), pose))
+    assert up.metrics["prepared_pairs"] == 14 and ref.metrics["prepared_pairs"] == 0
+    assert up.metrics["aln_leaves"] == ref.metrics["aln_leaves"]
+    assert up.depth_points == ref.depth_points
+    assert up.navpoly is not None and ref.navpoly is not None
+    np.testing.assert_array_equal(up.navpoly.polygon, ref.navpoly.polygon)
+    assert early.look_request() == alone.look_request()  # both scans flip direction once

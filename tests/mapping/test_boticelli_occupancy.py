@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -11,6 +12,7 @@ from mapping.navpoly import horizontal
 from mapping.occupancy_fn import (
     GridParams,
     OccupancyParams,
+    OccupancyTrainer,
     ScanFrame,
     SensorModel,
     fit_occupancy,
@@ -116,6 +118,55 @@ def test_inverse_finds_the_wall(room_fit: tuple[object, np.ndarray]) -> None:
         # and the inverse agrees with the function
         back = occ.occupancy(np.column_stack([pans, np.full_like(pans, h), r]))  # type: ignore[attr-defined]
         np.testing.assert_allclose(back, 0.2, atol=1e-9)
+
+
+def _sector_samples(n_sectors: int = 15) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """The room's samples one pan sector at a time, in scan order (what each stereo pair adds)."""
+    cams, pts, _ = _room()
+    pan = FRAME.to_phr(pts)[:, 0]
+    edges = np.linspace(-math.pi, math.pi, n_sectors + 1)
+    out = []
+    for lo, hi in itertools.pairwise(edges):
+        k = (pan >= lo) & (pan < hi)
+        X, y = training_samples(
+            FRAME, cams[k], pts[k], np.ones(int(k.sum())), np.full(int(k.sum()), 0.02), SensorModel()
+        )
+        out.append((X, y, int(k.sum())))
+    return out
+
+
+def test_trainer_without_pair_epochs_is_the_batch_fit() -> None:
+    parts = _sector_samples()
+    params = OccupancyParams(pair_epochs=0)
+    tr = OccupancyTrainer(FRAME, params)
+    for X, y, n in parts:
+        tr.add(X, y, n)
+    occ = tr.finish()
+    batch = fit_occupancy(FRAME, np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]), params)
+    assert occ is not None
+    np.testing.assert_array_equal(occ.aln.weights, batch.aln.weights)
+
+
+def test_trainer_pair_by_pair_finds_the_wall_like_the_batch_fit() -> None:
+    """The daemon's schedule (epochs after each sector's samples, one refit at the end) fits as well."""
+    parts = _sector_samples()
+    tr = OccupancyTrainer(FRAME, OccupancyParams())
+    assert tr.finish() is None  # nothing added: nothing is known
+    for X, y, n in parts:
+        tr.add(X, y, n)
+    occ = tr.finish()
+    assert occ is not None and occ.report.epochs == 1
+    batch = fit_occupancy(FRAME, np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+                          OccupancyParams())  # fmt: skip
+    pans = np.linspace(-math.pi, math.pi, 72, endpoint=False)
+    truth = 1.4 + 0.4 * np.cos(pans)
+    for h_floor in (0.3, 0.45, 0.6):
+        h = np.full_like(pans, h_floor - 0.75)
+        err = horizontal(occ.free_range(pans, h, 0.2), h) - truth
+        err_batch = horizontal(batch.free_range(pans, h, 0.2), h) - truth
+        assert np.median(err) < 0.0 and np.median(err) > -0.2 and err.max() < 0.15
+        assert np.percentile(np.abs(err), 90) < max(0.25, 1.2 * np.percentile(np.abs(err_batch), 90))
+    assert occ.report.rmse < 1.15 * batch.report.rmse
 
 
 def test_grid_baseline_marks_walls_and_free_rays() -> None:
