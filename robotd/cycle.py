@@ -16,7 +16,7 @@ import json
 import math
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -122,6 +122,8 @@ class Cycle:
         self.goal_commanded: tuple[float, float] | None = None  # as cmd/goal gave it (odometry frame)
         self.path_since_goal = 0.0  # [m] driven (LOOK to LOOK) since the goal was commanded
         self._last_look_xy: tuple[float, float] | None = None
+        # (view, prior, sighting or None) of the goal search during the LOOK
+        self._goal_early: list[tuple[View, GoalPrior | None, Any]] = []
         self.route: list[Pose2D] | None = None  # eval: visit these (odometry frame) in order
         self.route_done = asyncio.Event()
         self.on_record: Callable[[CycleRecord], None] | None = None
@@ -174,6 +176,8 @@ class Cycle:
         # methods that integrate a scan's views while the head moves on (Boticelli: depth and ALN
         # training pair by pair); one call at a time in a worker thread, each on all views so far
         early: list[PreparingMethod] = [m for m in self.methods if isinstance(m, PreparingMethod) and m.look_request()]
+        goal_early = self.cfg.planning.detect_goal and len(reqs) > 2  # ... and the goal search of a scan
+        self._goal_early = []
         pending: asyncio.Future[None] | None = None
         try:
             async with asyncio.timeout(LOOK_TIMEOUT * max(1.0, 1.0 / self.clock.scale)):
@@ -185,16 +189,19 @@ class Cycle:
                         # at stereo baselines of 2 cm a rounding of 0.05 deg is several % of depth)
                         pan, tilt = await ptu.move_to(hp.pan, hp.tilt, wait=True)
                         views.append(self._view(await self.capture(), pan, tilt))
-                        if early and (pending is None or pending.done()):
+                        if (early or goal_early) and (pending is None or pending.done()):
                             so_far = Look(views=tuple(views), pose=pose)
-                            pending = asyncio.ensure_future(asyncio.to_thread(self._prepare, early, so_far))
+                            pending = asyncio.ensure_future(asyncio.to_thread(self._prepare, early, goal_early, so_far))
         finally:
             if pending is not None:  # never THINK (or LOOK again) while a method is still integrating
                 await asyncio.wait([pending])
         return Look(views=tuple(views), pose=pose)
 
-    def _prepare(self, methods: list[PreparingMethod], look: Look) -> None:
-        """Worker thread, during a LOOK: the methods integrate the views so far (THINK redoes what fails)."""
+    def _prepare(self, methods: list[PreparingMethod], goal: bool, look: Look) -> None:
+        """Worker thread, during a LOOK: the methods integrate the views so far (THINK redoes what
+        fails), and the goal search runs on the new frames."""
+        if goal:
+            self._detect_goal_early(look, scan=True)
         for m in methods:
             try:
                 m.prepare(look)
@@ -374,23 +381,45 @@ class Cycle:
         """[m] how far from the commanded goal a sighting of the goal post is still taken as it."""
         return GOAL_SNAP + GOAL_SNAP_PER_M * self.path_since_goal
 
+    def _advance_path(self, pose: Pose2D) -> None:
+        """Add the way from the last LOOK to this one (the same LOOK again adds nothing)."""
+        xy = (pose.x, pose.y)
+        if self._last_look_xy is not None:
+            self.path_since_goal += math.dist(xy, self._last_look_xy)
+        self._last_look_xy = xy
+
+    def _goal_prior(self) -> GoalPrior | None:
+        # a commanded goal is only sought where a sighting would count (within the snap radius):
+        # a fraction of the columns and scales of the whole search
+        if self.goal_source == "command" and self.goal_commanded is not None:
+            return GoalPrior(*self.goal_commanded, self.goal_snap())
+        return None
+
+    @staticmethod
+    def _goal_views(views: Sequence[View], scan: bool) -> Sequence[View]:
+        return views[::2] if scan else views  # a PTU scan: one frame of each stereo pair
+
+    def _detect_goal_early(self, look: Look, scan: bool) -> None:
+        """Worker thread, during a LOOK: the goal search of the frames captured so far (THINK uses it)."""
+        self._advance_path(look.pose)
+        prior = self._goal_prior()
+        done = {id(v) for v, _, _ in self._goal_early}
+        for v in self._goal_views(look.views, scan):
+            if id(v) not in done:
+                self._goal_early.append((v, prior, detect_goal(v.image, v.intrinsics, v.camera_pose(), prior=prior)))
+
     def _look_for_goal(self, look: Look) -> None:
         """Template-match the goal post. A sighting sets the goal when none was commanded; near a
         commanded goal (within `goal_snap`) it refines it: the commanded point carries the odometry
         drift of the whole run, a sighting only the drift since it was taken."""
-        xy = (look.pose.x, look.pose.y)
-        if self._last_look_xy is not None:
-            self.path_since_goal += math.dist(xy, self._last_look_xy)
-        self._last_look_xy = xy
-        # a commanded goal is only sought where a sighting would count (within the snap radius):
-        # a fraction of the columns and scales of the whole search
-        prior = None
+        self._advance_path(look.pose)
+        prior = self._goal_prior()
         snap = self.goal_snap()
-        if self.goal_source == "command" and self.goal_commanded is not None:
-            prior = GoalPrior(*self.goal_commanded, snap)
-        views = look.views if len(look.views) <= 2 else look.views[::2]  # one frame of each stereo pair
-        for v in views:
-            s = detect_goal(v.image, v.intrinsics, v.camera_pose(), prior=prior)
+        # searched during the LOOK, unless a cmd/goal since then changed where to search
+        early = {id(v): s for v, p, s in self._goal_early if p == prior}
+        self._goal_early = []
+        for v in self._goal_views(look.views, len(look.views) > 2):
+            s = early[id(v)] if id(v) in early else detect_goal(v.image, v.intrinsics, v.camera_pose(), prior=prior)
             if s is None:
                 continue
             self.goal_sightings.append((s.x, s.y))

@@ -82,3 +82,31 @@ def test_the_snap_radius_grows_with_the_path_driven_since_the_command(look: Look
     assert c.goal is not None and math.hypot(*c.goal) < 0.08
     c.set_goal(1.3, -0.9)  # a new command starts from its own point again
     assert c.goal_snap() == pytest.approx(1.0)
+
+
+def test_the_goal_search_of_a_scan_runs_during_the_look(look: Look, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The LOOK's worker searches each pair's upper frame as it comes; THINK uses what it found, and
+    searches again only where a cmd/goal since then changed the search."""
+    import robotd.cycle
+
+    blank = View(np.zeros((480, 640, 3), np.uint8), 0.0, look.pose, INTR, MOUNT)
+    scan = Look(views=(look.views[0], blank, look.views[0], blank), pose=look.pose)
+    c, _ = cycle()
+    c.set_goal(0.35, -0.25)
+    c._detect_goal_early(scan, scan=True)
+    calls: list[int] = []
+    real = robotd.cycle.detect_goal
+
+    def counted(*a: Any, **k: Any) -> Any:
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(robotd.cycle, "detect_goal", counted)
+    c._look_for_goal(scan)
+    assert calls == [] and c.goal is not None and math.hypot(*c.goal) < 0.08
+    assert len(c.goal_sightings) == 2
+    c._detect_goal_early(scan, scan=True)  # before the next command ...
+    c.set_goal(0.3, -0.2)  # ... which moves the search disc
+    calls.clear()
+    c._look_for_goal(scan)
+    assert len(calls) == 2 and c.goal is not None and math.hypot(*c.goal) < 0.08
