@@ -1,9 +1,10 @@
 """Boticelli THINK stages on full arena scans (15 pan positions x 2 frames, 640x480 -> 160x120).
 
 Times per scan: depth acquisition (features, 5x5 SSD tracking, triangulation) for the 15 pairs, ALN
-training of the occupancy function, inversion plus polygon; and the voxel-grid baseline's time and
-memory next to the ALN's. CPU time (process_time, the fair figure on a shared machine) is the one
-held against the goals; wall time is printed beside it. Rendering is not timed.
+training of the occupancy function (in one batch, and pair by pair as the daemon does it while
+the PTU scans, with what is left for THINK after the last pair), inversion plus polygon; and the
+voxel-grid baseline's time and memory next to the ALN's. CPU time (process_time, the fair figure
+on a shared machine) is the one held against the goals; wall time is printed beside it. Rendering is not timed.
 
 Run from the repo root: python bench/bench_boticelli.py
 """
@@ -88,6 +89,13 @@ def bench_scan(method: BoticelliMethod, views: list[View], pose: Pose2D) -> dict
 
     g, row["grid_cpu"], row["grid_wall"] = timed(grid)
     row["grid_bytes"] = g.nbytes
+    # the daemon's way: pairs 1-14 integrated during the scan (`prepare`), THINK does the rest
+    t_prep = time.process_time()
+    for n in range(2, len(views) - 1, 2):
+        method.prepare(Look(tuple(views[:n]), pose))
+    row["prep_cpu"] = time.process_time() - t_prep
+    up, row["left_cpu"], row["left_wall"] = timed(lambda: method.think(Look(tuple(views), pose)))
+    row["pairwise_aln_cpu"] = up.metrics["aln_total_s"]  # wall time of all the pairs' training
     return row
 
 
@@ -111,6 +119,11 @@ def main() -> None:
     print(
         f"boticelli_aln_training: {med('aln_cpu'):.2f} s CPU ({med('aln_wall'):.2f} s wall) for "
         f"{med('aln_samples'):.0f} samples -> {med('aln_leaves'):.0f} pieces (goal <= 2 s)"
+    )
+    print(
+        f"boticelli_pairwise_prepare: {med('prep_cpu'):.2f} s CPU for pairs 1-14 during the scan "
+        f"({med('pairwise_aln_cpu'):.2f} s of it ALN training); left for THINK after the last pair: "
+        f"{1000 * med('left_cpu'):.0f} ms CPU ({1000 * med('left_wall'):.0f} ms wall)"
     )
     print(
         f"boticelli_inversion_polygon: {1000 * med('poly_cpu'):.1f} ms CPU ({1000 * med('poly_wall'):.1f} ms wall) "
