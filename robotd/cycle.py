@@ -200,13 +200,14 @@ class Cycle:
     def _prepare(self, methods: list[PreparingMethod], goal: bool, look: Look) -> None:
         """Worker thread, during a LOOK: the methods integrate the views so far (THINK redoes what
         fails), and the goal search runs on the new frames."""
+        steps: list[tuple[str, Callable[[], None]]] = [(m.name, functools.partial(m.prepare, look)) for m in methods]
         if goal:
-            self._detect_goal_early(look, scan=True)
-        for m in methods:
+            steps.insert(0, ("goal", functools.partial(self._detect_goal_early, look, True)))
+        for name, step in steps:
             try:
-                m.prepare(look)
-            except Exception as exc:  # a bad pair must not end the LOOK: THINK meets it again
-                self.event("prepare_failed", {"method": m.name, "error": f"{type(exc).__name__}: {exc}"})
+                step()
+            except Exception as exc:  # a bad frame must not end the LOOK: THINK meets it again
+                self.event("prepare_failed", {"method": name, "error": f"{type(exc).__name__}: {exc}"})
 
     def _head_angles(self) -> tuple[float, float]:
         ptu = self.devices.ptu

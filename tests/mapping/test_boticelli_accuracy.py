@@ -91,6 +91,9 @@ def test_arena_accuracy_through_robotd_eval(halves: dict[int, dict[str, Any]], h
     # obstacle points are at the obstacles (not a robot radius inside the polygon)
     assert m["obstacle_points"] > 0 and m["obstacle_point_median_error_m"] < 0.1
     assert m["reachable_coverage_mean"] >= 0.5
+    # the scan's pairs were integrated while the PTU moved on (the LOOK's worker catches up with all
+    # complete pairs each time it is free; THINK finishes the rest)
+    assert m["method"]["pairs"] == 15 and m["method"]["prepared_pairs"] >= 10
     if m["polygons_containing_obstacles"]:
         pytest.xfail(f"{m['polygons_containing_obstacles']} polygon of 10 contains an obstacle (issue 7 goal: none)")
     if m["reachable_coverage_mean"] < 0.70:
