@@ -11,10 +11,12 @@ Run from the repo root: python bench/bench_boticelli.py
 
 from __future__ import annotations
 
+import functools
 import statistics
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import TypeVar
 
@@ -89,13 +91,16 @@ def bench_scan(method: BoticelliMethod, views: list[View], pose: Pose2D) -> dict
 
     g, row["grid_cpu"], row["grid_wall"] = timed(grid)
     row["grid_bytes"] = g.nbytes
-    # the daemon's way: pairs 1-14 integrated during the scan (`prepare`), THINK does the rest
-    t_prep = time.process_time()
-    for n in range(2, len(views) - 1, 2):
-        method.prepare(Look(tuple(views[:n]), pose))
-    row["prep_cpu"] = time.process_time() - t_prep
-    up, row["left_cpu"], row["left_wall"] = timed(lambda: method.think(Look(tuple(views), pose)))
-    row["pairwise_aln_cpu"] = up.metrics["aln_total_s"]  # wall time of all the pairs' training
+    # the daemon's way: pairs 1-14 integrated during the scan (`prepare`), THINK does the rest; with
+    # the default batch fit, and training pair by pair (occupancy.pair_epochs 3)
+    pairwise = replace(params, occupancy=replace(params.occupancy, pair_epochs=3))
+    for key, p in (("batch", params), ("pairwise", pairwise)):
+        m = BoticelliMethod(p, method.intrinsics)
+        t_prep = time.process_time()
+        for n in range(2, len(views) - 1, 2):
+            m.prepare(Look(tuple(views[:n]), pose))
+        row[f"{key}_prep_cpu"] = time.process_time() - t_prep
+        _, row[f"{key}_left_cpu"], row[f"{key}_left_wall"] = timed(functools.partial(m.think, Look(tuple(views), pose)))
     return row
 
 
@@ -120,11 +125,12 @@ def main() -> None:
         f"boticelli_aln_training: {med('aln_cpu'):.2f} s CPU ({med('aln_wall'):.2f} s wall) for "
         f"{med('aln_samples'):.0f} samples -> {med('aln_leaves'):.0f} pieces (goal <= 2 s)"
     )
-    print(
-        f"boticelli_pairwise_prepare: {med('prep_cpu'):.2f} s CPU for pairs 1-14 during the scan "
-        f"({med('pairwise_aln_cpu'):.2f} s of it ALN training); left for THINK after the last pair: "
-        f"{1000 * med('left_cpu'):.0f} ms CPU ({1000 * med('left_wall'):.0f} ms wall)"
-    )
+    for key in ("batch", "pairwise"):
+        print(
+            f"boticelli_{key}_prepare: {med(f'{key}_prep_cpu'):.2f} s CPU for pairs 1-14 during the scan; "
+            f"left for THINK after the last pair: {1000 * med(f'{key}_left_cpu'):.0f} ms CPU "
+            f"({1000 * med(f'{key}_left_wall'):.0f} ms wall)"
+        )
     print(
         f"boticelli_inversion_polygon: {1000 * med('poly_cpu'):.1f} ms CPU ({1000 * med('poly_wall'):.1f} ms wall) "
         f"(goal <= 20 ms)"

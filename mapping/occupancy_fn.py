@@ -58,9 +58,11 @@ class OccupancyParams:
     seam: float = math.pi
     free_weight: float = 1.0  # least-squares weight of the zero-evidence (free space) samples
     train: ALNTrainConfig = field(default_factory=lambda: ALNTrainConfig(rmse=0.08, max_epochs=20, max_leaves=240))
-    # `OccupancyTrainer` (the daemon's schedule): epochs after each stereo pair's samples, on all the
-    # scan's samples so far, then epochs over the whole scan at the end (1 = the refit only)
-    pair_epochs: int = 3
+    # `OccupancyTrainer`: epochs after each stereo pair's samples, on all the scan's samples so far,
+    # then epochs over the whole scan at the end (1 = the refit only). 0 = the paper's one batch fit
+    # after the scan (`train.max_epochs`), the default: 3 + 1 leaves THINK 45 ms instead of 0.7 s
+    # but fits some scans worse (see `OccupancyTrainer`)
+    pair_epochs: int = 0
     final_epochs: int = 1
 
 
@@ -207,9 +209,12 @@ class OccupancyTrainer:
     the pair before, trains `pair_epochs` more epochs on all samples so far; the new pair's samples
     lie in their own pan sector, so the earlier pieces mostly stay and the new sector gets its
     own. `finish` then trains `final_epochs` over the whole scan (1 = one refit of every piece).
-    Measured on the arena bench scans: RMSE on the scan's samples 0.156-0.170 against the batch's
-    0.155-0.165, 15-30 % more pieces, and the work left after the last pair ~0.1 s instead of 0.7 s.
-    The result depends only on the pairs and their order, never on timing.
+    The result depends only on the pairs and their order, never on timing. Measured with 3 + 1
+    epochs against the batch fit on the same scans: the daemon's THINK 92 ms instead of ~0.9 s
+    (`bench/bench_think.py`, arena), RMSE on the scan's samples 0.17 against 0.16, reachable coverage
+    of the polygon 0.723 / 0.713 against 0.736 / 0.724 (arena route, 2 noise seeds) and 0.449 against
+    0.468 (cluttered); some scans fit clearly worse (RMSE 0.25 against 0.18, coverage 0.41 against
+    0.66). Hence not the default (`pair_epochs` 0 trains once, in `finish`).
     """
 
     def __init__(self, frame: ScanFrame, params: OccupancyParams, min_points: int = 10) -> None:

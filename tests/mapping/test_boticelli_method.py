@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -19,6 +20,7 @@ from mapping.boticelli_method import (
     scan_views,
 )
 from mapping.camera import camera_pose
+from mapping.occupancy_fn import OccupancyParams
 from mapping.stereo import StereoParams
 from mapping.types import Look, MappingMethod, MapUpdate, Pose2D, View
 
@@ -146,12 +148,14 @@ def test_views_must_come_in_pairs() -> None:
     assert np.allclose(up.navpoly.polygon, 0.0) and up.metrics["features"] == 0
 
 
-def test_preparing_during_the_look_gives_the_same_think(arena: World) -> None:
+@pytest.mark.parametrize("pair_epochs", [0, 3])
+def test_preparing_during_the_look_gives_the_same_think(arena: World, pair_epochs: int) -> None:
     """The daemon calls `prepare` on the views captured so far, whenever its worker is free; THINK on
     the whole LOOK must not depend on how often that ran, and a prepared scan of another LOOK is dropped."""
     pose = Pose2D(1.4, 2.2, math.radians(-30))
     ren = Renderer(arena, INTR)
-    alone, early = BoticelliMethod(PARAMS, INTR), BoticelliMethod(PARAMS, INTR)
+    params = dataclasses.replace(PARAMS, occupancy=OccupancyParams(pair_epochs=pair_epochs))
+    alone, early = BoticelliMethod(params, INTR), BoticelliMethod(params, INTR)
     views = scan_views(ren, alone, pose, INTR, np.random.default_rng(3))
     ref = alone.think(Look(tuple(views), pose))
     other = Pose2D(2.0, 1.0, 0.0)

@@ -137,7 +137,8 @@ def _sector_samples(n_sectors: int = 15) -> list[tuple[np.ndarray, np.ndarray, i
 
 def test_trainer_without_pair_epochs_is_the_batch_fit() -> None:
     parts = _sector_samples()
-    params = OccupancyParams(pair_epochs=0)
+    params = OccupancyParams()
+    assert params.pair_epochs == 0  # the default
     tr = OccupancyTrainer(FRAME, params)
     for X, y, n in parts:
         tr.add(X, y, n)
@@ -148,16 +149,17 @@ def test_trainer_without_pair_epochs_is_the_batch_fit() -> None:
 
 
 def test_trainer_pair_by_pair_finds_the_wall_like_the_batch_fit() -> None:
-    """The daemon's schedule (epochs after each sector's samples, one refit at the end) fits as well."""
+    """Epochs after each sector's samples and one refit at the end fit this room as well."""
     parts = _sector_samples()
-    tr = OccupancyTrainer(FRAME, OccupancyParams())
+    params = OccupancyParams(pair_epochs=3, final_epochs=1)
+    tr = OccupancyTrainer(FRAME, params)
     assert tr.finish() is None  # nothing added: nothing is known
     for X, y, n in parts:
         tr.add(X, y, n)
     occ = tr.finish()
     assert occ is not None and occ.report.epochs == 1
     batch = fit_occupancy(FRAME, np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
-                          OccupancyParams())  # fmt: skip
+                          params)  # fmt: skip
     pans = np.linspace(-math.pi, math.pi, 72, endpoint=False)
     truth = 1.4 + 0.4 * np.cos(pans)
     for h_floor in (0.3, 0.45, 0.6):
