@@ -60,8 +60,8 @@ class OccupancyParams:
     train: ALNTrainConfig = field(default_factory=lambda: ALNTrainConfig(rmse=0.08, max_epochs=20, max_leaves=240))
     # `OccupancyTrainer`: epochs after each stereo pair's samples, on all the scan's samples so far,
     # then epochs over the whole scan at the end (1 = the refit only). 0 = the paper's one batch fit
-    # after the scan (`train.max_epochs`), the default: 3 + 1 leaves THINK 45 ms instead of 0.7 s
-    # but fits some scans worse (see `OccupancyTrainer`)
+    # after the scan (`train.max_epochs`), the default: 3 + 1 leaves the method 45 ms of THINK instead
+    # of 0.9 s but fits some scans worse (see `OccupancyTrainer`)
     pair_epochs: int = 0
     final_epochs: int = 1
 
@@ -204,7 +204,7 @@ def fit_occupancy(frame: ScanFrame, X: F64, y: F64, params: OccupancyParams) -> 
 class OccupancyTrainer:
     """`fit_occupancy` one stereo pair at a time, so the training runs while the PTU scans.
 
-    Departure (speed): the paper trains the scan's ALN once, on all its samples (0.7 s on 2 cores,
+    Departure (speed): the paper trains the scan's ALN once, on all its samples (0.7 s of CPU,
     most of a THINK). Here each pair's samples are added as the pair arrives and the tree, kept from
     the pair before, trains `pair_epochs` more epochs on all samples so far; the new pair's samples
     lie in their own pan sector, so the earlier pieces mostly stay and the new sector gets its
