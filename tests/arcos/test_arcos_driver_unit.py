@@ -248,9 +248,9 @@ async def test_keepalive_cadence(driving: bool) -> None:
     def factory(send: Callable[[bytes], None]) -> Any:
         s = sim.session(send)
         inner = s.receive
+        dec = p.CommandDecoder()  # one for the stream: a pty read may end inside a packet
 
         def receive(data: bytes) -> None:
-            dec = p.CommandDecoder()
             dec.receive_data(data)
             rx.extend((clock.now(), c.cmd) for c in dec.events())
             inner(data)
