@@ -173,8 +173,8 @@ class Cycle:
         views: list[View] = []
         ptu = self.devices.ptu
         reqs = self.head_requests()
-        # methods that integrate a scan's views while the head moves on (Boticelli: depth and ALN
-        # training pair by pair); one call at a time in a worker thread, each on all views so far
+        # methods that integrate a scan's views while the head moves on (Boticelli: each pair's depth,
+        # and optionally its ALN training); one call at a time in a worker thread, on all views so far
         early: list[PreparingMethod] = [m for m in self.methods if isinstance(m, PreparingMethod) and m.look_request()]
         goal_early = self.cfg.planning.detect_goal and len(reqs) > 2  # ... and the goal search of a scan
         self._goal_early = []
@@ -202,7 +202,7 @@ class Cycle:
         fails), and the goal search runs on the new frames."""
         steps: list[tuple[str, Callable[[], None]]] = [(m.name, functools.partial(m.prepare, look)) for m in methods]
         if goal:
-            steps.insert(0, ("goal", functools.partial(self._detect_goal_early, look, True)))
+            steps.insert(0, ("goal", functools.partial(self._detect_goal_early, look)))
         for name, step in steps:
             try:
                 step()
@@ -400,14 +400,18 @@ class Cycle:
     def _goal_views(views: Sequence[View], scan: bool) -> Sequence[View]:
         return views[::2] if scan else views  # a PTU scan: one frame of each stereo pair
 
-    def _detect_goal_early(self, look: Look, scan: bool) -> None:
-        """Worker thread, during a LOOK: the goal search of the frames captured so far (THINK uses it)."""
+    @staticmethod
+    def _search_goal(v: View, prior: GoalPrior | None) -> Any:
+        return detect_goal(v.image, v.intrinsics, v.camera_pose(), prior=prior)
+
+    def _detect_goal_early(self, look: Look) -> None:
+        """Worker thread, during a PTU scan: the goal search of the frames captured so far (THINK uses it)."""
         self._advance_path(look.pose)
         prior = self._goal_prior()
         done = {id(v) for v, _, _ in self._goal_early}
-        for v in self._goal_views(look.views, scan):
+        for v in self._goal_views(look.views, scan=True):
             if id(v) not in done:
-                self._goal_early.append((v, prior, detect_goal(v.image, v.intrinsics, v.camera_pose(), prior=prior)))
+                self._goal_early.append((v, prior, self._search_goal(v, prior)))
 
     def _look_for_goal(self, look: Look) -> None:
         """Template-match the goal post. A sighting sets the goal when none was commanded; near a
@@ -420,7 +424,7 @@ class Cycle:
         early = {id(v): s for v, p, s in self._goal_early if p == prior}
         self._goal_early = []
         for v in self._goal_views(look.views, len(look.views) > 2):
-            s = early[id(v)] if id(v) in early else detect_goal(v.image, v.intrinsics, v.camera_pose(), prior=prior)
+            s = early[id(v)] if id(v) in early else self._search_goal(v, prior)
             if s is None:
                 continue
             self.goal_sightings.append((s.x, s.y))

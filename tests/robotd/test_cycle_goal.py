@@ -93,7 +93,7 @@ def test_the_goal_search_of_a_scan_runs_during_the_look(look: Look, monkeypatch:
     scan = Look(views=(look.views[0], blank, look.views[0], blank), pose=look.pose)
     c, _ = cycle()
     c.set_goal(0.35, -0.25)
-    c._detect_goal_early(scan, scan=True)
+    c._detect_goal_early(scan)
     calls: list[int] = []
     real = robotd.cycle.detect_goal
 
@@ -105,7 +105,7 @@ def test_the_goal_search_of_a_scan_runs_during_the_look(look: Look, monkeypatch:
     c._look_for_goal(scan)
     assert calls == [] and c.goal is not None and math.hypot(*c.goal) < 0.08
     assert len(c.goal_sightings) == 2
-    c._detect_goal_early(scan, scan=True)  # before the next command ...
+    c._detect_goal_early(scan)  # before the next command ...
     c.set_goal(0.3, -0.2)  # ... which moves the search disc
     calls.clear()
     c._look_for_goal(scan)
