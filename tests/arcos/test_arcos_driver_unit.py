@@ -292,7 +292,9 @@ async def test_keepalive_cadence(driving: bool) -> None:
             pulse_t = [t for t, c in window if c == C.PULSE]
             assert cmds == {C.PULSE}
             assert all(0.49 <= b - a <= 0.51 for a, b in itertools.pairwise(pulse_t))
-            assert len(pulse_t) == 6
+            # none missing to the window's end (3.0 s); the first comes within a pulse period, its
+            # phase (0.50 or 0.51) set by when the handshake's last packet went out
+            assert pulse_t[0] <= 0.56 and len(pulse_t) == int((3.0 - pulse_t[0]) / 0.5 + 1e-6) + 1
     finally:
         await drv.close()
         await asyncio.wait_for(run, 2.0)
