@@ -10,6 +10,15 @@ obstacles, they are exploration points, and explore mode ends when no reachable 
 This is bookkeeping for exploration, not a map: "seen" does not mean "free" (a method's grid and
 obstacle points say what is in the way), which is why a frontier point still has to pass the
 planner's hard limits.
+
+A plain wall hides the floor behind it, but a camera method that maps edges does not see it, and
+until the sonar has it the floor beyond is counted as seen: the frontier of that floor lies
+outside the room, and a robot drawn to it by the planner's cones (which know only the walls near
+the robot) drove at the wall (office: a third of the frontier lay behind the plain walls, and
+the robot circled the room instead of leaving by the door). So the raster also keeps the walls
+the sonar has found (`add_walls`, never forgotten: they are the building); they hide the floor
+from later frames, and `targets` weakens the pull of the frontier points behind them and adds a
+waypoint on the way round the walls to the nearest of those.
 """
 
 from __future__ import annotations
@@ -33,10 +42,13 @@ class CoverageParams:
     bearing_bin: float = math.radians(2.0)  # occlusion by known obstacles, per bearing bin
     spacing: float = 0.4  # [m] frontier points are thinned to one per cell of this size
     min_frontier: int = 3  # frontier cells a thinning cell needs to give a point (ignores specks)
+    behind_weight: float = 0.25  # cone weight of an exploration point behind a wall the sonar found
 
     def __post_init__(self) -> None:
         if not (self.resolution > 0 and self.max_range > 0 and self.bearing_bin > 0 and self.spacing > 0):
             raise ValueError("coverage: resolution, max_range, bearing_bin and spacing must be > 0")
+        if not 0.0 < self.behind_weight <= 1.0:
+            raise ValueError("coverage: behind_weight must be in (0, 1]")
 
 
 class FloorCoverage:
@@ -46,6 +58,7 @@ class FloorCoverage:
         self.params = params or CoverageParams()
         self.origin = np.zeros(2)  # world position of cell (0, 0)'s corner [m]
         self.seen = np.zeros((0, 0), bool)  # (rows = y, cols = x)
+        self.walls = np.zeros((0, 0), bool)  # cells the sonar found occupied, same raster
 
     def _ensure(self, lo: F64, hi: F64) -> None:
         """Grow the raster (with a margin) to cover [lo, hi]."""
@@ -58,18 +71,43 @@ class FloorCoverage:
         new_lo = np.floor((np.minimum(lo, cur_lo if rows else lo) - margin) / res) * res
         new_hi = np.maximum(hi, cur_hi if rows else hi) + margin
         shape = np.ceil((new_hi - new_lo) / res).astype(int)
-        grown = np.zeros((int(shape[1]), int(shape[0])), bool)
+        grown = np.zeros((2, int(shape[1]), int(shape[0])), bool)
         if rows:
             c0, r0 = np.round((cur_lo - new_lo) / res).astype(int)
-            grown[r0 : r0 + rows, c0 : c0 + cols] = self.seen
-        self.origin, self.seen = new_lo, grown
+            grown[0, r0 : r0 + rows, c0 : c0 + cols] = self.seen
+            grown[1, r0 : r0 + rows, c0 : c0 + cols] = self.walls
+        self.origin, self.seen, self.walls = new_lo, grown[0], grown[1]
+
+    def _cells(self, pts: F64) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """(rows, cols) of points (N, 2) [m] inside the raster."""
+        rc = np.floor((np.asarray(pts, np.float64).reshape(-1, 2) - self.origin) / self.params.resolution).astype(int)
+        ok = (rc[:, 0] >= 0) & (rc[:, 0] < self.seen.shape[1]) & (rc[:, 1] >= 0) & (rc[:, 1] < self.seen.shape[0])
+        return rc[ok, 1], rc[ok, 0]
+
+    def add_walls(self, pts: F64) -> None:
+        """Occupied points (N, 2) [m] the sonar placed: walls from now on."""
+        pts = np.asarray(pts, np.float64).reshape(-1, 2)
+        if not len(pts):
+            return
+        self._ensure(pts.min(axis=0), pts.max(axis=0))
+        self.walls[self._cells(pts)] = True
+
+    def wall_points(self, x: float, y: float, within: float) -> F64:
+        """Centres [m] of the wall cells within `within` of (x, y)."""
+        r, c = np.nonzero(self.walls)
+        pts = np.column_stack([self.origin[0] + (c + 0.5) * self.params.resolution,
+                               self.origin[1] + (r + 0.5) * self.params.resolution])  # fmt: skip
+        return pts[np.hypot(pts[:, 0] - x, pts[:, 1] - y) <= within]
 
     def add_view(self, pose: CameraPose, intrinsics: Intrinsics, obstacles: F64) -> int:
-        """Mark the floor this frame sees; returns how many cells were new."""
+        """Mark the floor this frame sees (hidden behind `obstacles` and the walls); returns how
+        many cells were new."""
         p, res = self.params, self.params.resolution
         cam = np.asarray(pose.position, np.float64)
         lo, hi = cam[:2] - p.max_range, cam[:2] + p.max_range
         self._ensure(lo, hi)
+        walls = self.wall_points(float(cam[0]), float(cam[1]), p.max_range)
+        obstacles = np.vstack([np.asarray(obstacles, np.float64).reshape(-1, 2), walls]) if len(walls) else obstacles
         c0, r0 = np.floor((lo - self.origin) / res).astype(int)
         n = math.ceil(2 * p.max_range / res) + 1
         cols, rows = np.arange(c0, c0 + n), np.arange(r0, r0 + n)
@@ -90,13 +128,19 @@ class FloorCoverage:
         return new
 
     def frontier(self, obstacles: F64, clearance: float) -> F64:
-        """Exploration points (K, 2) [m]: thinned frontier cells at least `clearance` from obstacles."""
+        """Exploration points (K, 2) [m]: thinned frontier cells at least `clearance` from
+        obstacles and walls."""
         p, res = self.params, self.params.resolution
         if not self.seen.any():
             return np.zeros((0, 2))
         seen = self.seen.astype(np.uint8)
         unseen_near = cv2.dilate(1 - seen, np.ones((3, 3), np.uint8)).astype(bool)
-        r, c = np.nonzero(self.seen & unseen_near)
+        edge = self.seen & unseen_near
+        wr, wc = np.nonzero(self.walls)
+        if len(wr):
+            walls = np.column_stack([self.origin[0] + (wc + 0.5) * res, self.origin[1] + (wr + 0.5) * res])
+            obstacles = np.vstack([np.asarray(obstacles, np.float64).reshape(-1, 2), walls])
+        r, c = np.nonzero(edge)
         pts = np.column_stack([self.origin[0] + (c + 0.5) * res, self.origin[1] + (r + 0.5) * res])
         if len(obstacles) and len(pts):
             pts = pts[_min_distance(pts, obstacles) >= clearance]
@@ -109,6 +153,90 @@ class FloorCoverage:
         np.add.at(sums, inv, pts)
         centres = sums / counts[:, None]
         return np.asarray(centres[counts >= p.min_frontier])
+
+    def _free(self, clearance: float) -> NDArray[np.bool_]:
+        """Cells at least `clearance` from every wall cell."""
+        k = 2 * round(clearance / self.params.resolution) + 1
+        walls = cv2.dilate(self.walls.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        return ~walls.astype(bool)
+
+    def _geodesic(self, start: tuple[float, float], free: NDArray[np.bool_]) -> F64:
+        """[m] length of the shortest way over `free` cells from `start` to every cell
+        (octagonal steps, within 8 % of straight), inf where there is none."""
+        dist = np.full(self.seen.shape, np.inf)
+        rr, cc = self._cells(np.array([start]))
+        if not len(rr):
+            return dist
+        front = np.zeros(self.seen.shape, np.uint8)
+        front[rr[0], cc[0]] = 1
+        reached = front.astype(bool)
+        square, cross = np.ones((3, 3), np.uint8), cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+        step = 0
+        while front.any():
+            dist[front.astype(bool)] = step * self.params.resolution
+            step += 1
+            nxt = cv2.dilate(front, square if step % 2 else cross).astype(bool) & free & ~reached
+            reached |= nxt
+            front = nxt.astype(np.uint8)
+        return dist
+
+    def _in_sight(self, free: NDArray[np.bool_], here: F64, xy: F64) -> NDArray[np.bool_]:
+        """Whether the straight line from `here` to each point (N, 2) stays on `free` cells."""
+        res = self.params.resolution
+        n = max(2, int(np.ceil(float(np.max(np.hypot(*(xy - here).T), initial=0.0)) / (0.5 * res))) + 1)
+        t = np.linspace(0.0, 1.0, n)
+        line = here[None, None, :] + t[None, :, None] * (xy - here)[:, None, :]  # (N, n, 2)
+        rc = np.floor((line - self.origin) / res).astype(int)
+        r = np.clip(rc[..., 1], 0, free.shape[0] - 1)
+        c = np.clip(rc[..., 0], 0, free.shape[1] - 1)
+        return np.asarray(free[r, c].all(axis=1))
+
+    def targets(self, pts: F64, start: tuple[float, float], clearance: float) -> tuple[F64, F64]:
+        """Exploration points `pts` (K, 2) with weights for their cones, and a waypoint: a point
+        in sight past the walls (the straight line to it keeps `clearance` from every wall) keeps
+        weight 1, the others `behind_weight`; for the nearest of those that a way round the walls
+        reaches, the farthest point of that way in sight is added with weight 1 (the planner knows
+        only the walls near the robot, and its cones pull straight through the others). Every
+        point stays: the sonar's walls are not exact enough to rule one out."""
+        pts = np.asarray(pts, np.float64).reshape(-1, 2)
+        weights = np.ones(len(pts))
+        if not len(pts) or not self.walls.any():
+            return pts, weights
+        free = self._free(clearance)
+        here = np.asarray(start, np.float64)
+        sight = self._in_sight(free, here, pts)
+        weights[~sight] = self.params.behind_weight
+        if sight.all():
+            return pts, weights
+        geo = self._geodesic(start, free)
+        res = self.params.resolution
+        rows, cols = np.floor((pts - self.origin) / res).astype(int)[:, ::-1].T
+        inside = (rows >= 0) & (rows < geo.shape[0]) & (cols >= 0) & (cols < geo.shape[1])
+        g = np.full(len(pts), np.inf)
+        g[inside] = geo[rows[inside], cols[inside]]
+        others = np.flatnonzero(np.isfinite(g) & ~sight)
+        if len(others):
+            k = others[int(np.argmin(g[others]))]
+            way = self._descend(geo, int(rows[k]), int(cols[k]))
+            xy = np.column_stack([self.origin[0] + (way[:, 1] + 0.5) * res, self.origin[1] + (way[:, 0] + 0.5) * res])
+            ok = np.flatnonzero(self._in_sight(free, here, xy))
+            if len(ok):  # the way runs from the point to the robot: the first in sight is the farthest
+                pts, weights = np.vstack([pts, xy[ok[:1]]]), np.append(weights, 1.0)
+        return pts, weights
+
+    @staticmethod
+    def _descend(geo: F64, r: int, c: int) -> NDArray[np.intp]:
+        """The cells (M, 2) of the steepest way down `geo` from (r, c) to its zero."""
+        way = [(r, c)]
+        while geo[r, c] > 0:
+            r0, r1, c0, c1 = max(r - 1, 0), min(r + 2, geo.shape[0]), max(c - 1, 0), min(c + 2, geo.shape[1])
+            win = geo[r0:r1, c0:c1]
+            i, j = np.unravel_index(int(np.argmin(win)), win.shape)
+            if win[i, j] >= geo[r, c]:
+                break
+            r, c = r0 + int(i), c0 + int(j)
+            way.append((r, c))
+        return np.array(way, np.intp)
 
     def seen_area(self) -> float:
         """[m^2]"""

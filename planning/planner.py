@@ -134,8 +134,11 @@ class BoticelliPlanner:
         views: list[ViewTarget] = []
         if explore:
             expl = np.asarray(inp.exploration_points, np.float64).reshape(-1, 2)
-            expl = expl[~limits.blocked(expl, use_polygon=False)] if len(expl) else expl
-            weights = np.ones(len(expl))
+            w_in = inp.exploration_weights
+            weights = np.ones(len(expl)) if w_in is None else np.asarray(w_in, np.float64).reshape(-1)
+            if len(expl):
+                ok = ~limits.blocked(expl, use_polygon=False)
+                expl, weights = expl[ok], weights[ok]
             if p.use_viewpoints and inp.features:
                 views = viewpoints(inp.features, (inp.pose.x, inp.pose.y), p.viewpoints, self._visited)
                 views = [v for v in views if not limits.blocked(np.array([[v.x, v.y]]), use_polygon=False)[0]]

@@ -18,6 +18,7 @@ class PlanInput:
     goal: tuple[float, float] | None  # [m]
     obstacle_points: NDArray[np.float64]  # (K, 2) accumulated across cycles [m]
     exploration_points: NDArray[np.float64]  # (M, 2) accumulated, still unexplored [m]
+    exploration_weights: NDArray[np.float64] | None = None  # (M,) their cones' weights (0..1], None = 1
     navpoly: NavPolygon | None = None  # the latest navigable area, if a method gives one
     grid: OccupancyGrid | None = None  # the latest (fused) occupancy grid, if any
     features: tuple[Feature, ...] = ()

@@ -60,6 +60,8 @@ BLOCK_HALF_ANGLE = math.radians(20)  # robotd.motion.follow turns on the spot be
 BARRIER_CYCLES = 10
 CONTACT_GAP = 0.02  # [m] a contact barrier this far beyond the body's front
 NO_WAY_EXPLORE = 2  # auto-mode cycles without a way to the goal before exploring for one
+WALL_CLEARANCE = 0.8  # of the radius: the ways round the sonar's walls keep this from them (cells, drift)
+POLYGONS_KEPT = 200  # navigation polygons that mark where exploration points are old news
 FRONTIER_GIVE_UP = 3  # LOOKs taken within FRONTIER_REACH of a frontier point before it is given up
 FRONTIER_REACH = 0.6  # [m] (it lies behind something the robot cannot pass or see past)
 GOAL_POST_RADIUS = 0.5 * math.sqrt(2) * GoalParams().width  # [m] the goal post's footprint, a circle round its square
@@ -129,6 +131,7 @@ class Cycle:
         self.on_record: Callable[[CycleRecord], None] | None = None
         self.obstacles = np.zeros((0, 2))
         self.exploration = np.zeros((0, 2))
+        self.polygons: deque[np.ndarray] = deque(maxlen=POLYGONS_KEPT)  # navigation polygons so far (odometry)
         self.coverage = FloorCoverage()  # the floor the camera has seen: frontier = exploration points
         self.frontier = np.zeros((0, 2))
         self.looked_from = np.zeros((0, 2))  # robot positions of the LOOKs so far
@@ -271,6 +274,8 @@ class Cycle:
             occ = self.sonar_grid.occupied_points(look.pose.x, look.pose.y, self.coverage.params.max_range, False)
         if len(occ):
             obstacles = np.vstack([obstacles, thin_points(occ, 0.1)])
+        # what the sonar placed from near (narrow arcs, no bridged passages) is a wall from now on
+        self.coverage.add_walls(self.sonar_grid.occupied_points(look.pose.x, look.pose.y, SONAR_OBSTACLE_RANGE))
         for v in look.views:
             self.coverage.add_view(v.camera_pose(), v.intrinsics, obstacles)
         here = np.array([[look.pose.x, look.pose.y]])
@@ -445,7 +450,10 @@ class Cycle:
 
     def _accumulate(self, updates: dict[str, MapUpdate]) -> None:
         # Obstacle and exploration points persist across cycles in odometry coordinates; an
-        # exploration point that a newer polygon covers is no longer unexplored.
+        # exploration point that a newer polygon covers is no longer unexplored, nor is a new one
+        # that an earlier polygon covers (a polygon's rim behind the robot lies where it has been:
+        # taken as new, those points ringed the explored patch and held a Boticelli robot there,
+        # office: 80 cycles within 1 m of the start).
         for u in updates.values():
             corners = [(f.x, f.y) for f in u.features if f.confidence >= FEATURE_OBSTACLE_CONFIDENCE]
             if corners:
@@ -460,8 +468,12 @@ class Cycle:
             if len(self.exploration):
                 keep = ~inside_polygon(self.exploration, nav.polygon)
                 self.exploration = self.exploration[keep]
-            if len(nav.exploration_points):
-                self.exploration = _dedup(np.vstack([self.exploration, nav.exploration_points]), 0.1)
+            new = np.asarray(nav.exploration_points, np.float64).reshape(-1, 2)
+            for poly in self.polygons:
+                new = new[~inside_polygon(new, poly)] if len(new) else new
+            if len(new):
+                self.exploration = _dedup(np.vstack([self.exploration, new]), 0.1)
+            self.polygons.append(np.asarray(nav.polygon, np.float64))
 
     def _plan_input(self, pose: Pose2D, mode: str, updates: dict[str, MapUpdate]) -> PlanInput:
         nav = next((u.navpoly for u in updates.values() if u.navpoly is not None), None)
@@ -471,12 +483,15 @@ class Cycle:
         region = np.array(self.cfg.planning.explore_region, dtype=np.float64).reshape(-1, 2)
         if len(region) and len(attract):
             attract = attract[inside_polygon(attract, region)]
+        # the walls the sonar found: a weaker pull through them, and a waypoint round them
+        attract, weights = self.coverage.targets(attract, (pose.x, pose.y), WALL_CLEARANCE * self.cfg.robot.radius)
         return PlanInput(
             pose=pose,
             mode="auto" if mode == "auto" else "explore",
             goal=self.goal,
             obstacle_points=self._obstacles_now(),
             exploration_points=attract,
+            exploration_weights=weights,
             navpoly=nav,
             grid=grid,
             features=feats,

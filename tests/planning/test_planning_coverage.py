@@ -58,3 +58,42 @@ def test_the_raster_grows_without_moving_what_was_seen() -> None:
     cov.add_view(camera_pose(20.0, -15.0, math.pi, MOUNT), INTR, NONE)  # far outside the first raster
     assert seen_at(cov, 2.0, 0.0) and seen_at(cov, 18.0, -15.0)
     assert math.isclose(cov.seen_area(), 2 * before, rel_tol=0.05)
+
+
+def wall(x: float, y0: float, y1: float) -> np.ndarray:
+    ys = np.arange(y0, y1, 0.05)
+    return np.column_stack([np.full(len(ys), x), ys])
+
+
+def test_a_wall_the_sonar_found_later_hides_the_floor_and_weakens_the_frontier_behind_it() -> None:
+    # a plain wall at x = 2 the camera method did not see: the first view counts the floor behind
+    # it as seen and its rim there is a frontier; once the sonar has the wall, the rim behind it
+    # pulls less (the way round is long: a waypoint on this side stands for it), and the wall
+    # hides the floor from later views
+    cov = FloorCoverage(CoverageParams(max_range=3.0))
+    cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)
+    rim = cov.frontier(NONE, clearance=0.26)
+    assert np.any(rim[:, 0] > 2.2)
+    pts, w = cov.targets(rim, (0.0, 0.0), 0.2)
+    np.testing.assert_array_equal(pts, rim)  # no walls: all of it, in full
+    np.testing.assert_array_equal(w, 1.0)
+    cov.add_walls(wall(2.0, -20.0, 20.0))
+    rim = cov.frontier(NONE, clearance=0.26)
+    pts, w = cov.targets(rim, (0.0, 0.0), 0.2)
+    behind = rim[:, 0] > 2.0
+    assert behind.any() and (~behind).sum() >= 3
+    np.testing.assert_array_equal(w[: len(rim)], np.where(behind, 0.25, 1.0))
+    assert len(pts) == len(rim) + 1 and pts[-1, 0] < 2.0 - 0.2 and w[-1] == 1.0  # the waypoint, this side
+    cov.add_view(camera_pose(0.0, 0.0, math.radians(30), MOUNT), INTR, NONE)
+    assert not seen_at(cov, 2.6, 1.6)  # behind the wall in the new view's wedge
+    assert seen_at(cov, 1.6, 0.9)
+
+
+def test_the_frontier_beyond_a_door_gives_a_waypoint_in_the_doorway() -> None:
+    cov = FloorCoverage(CoverageParams(max_range=3.0))
+    cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)  # sees floor beyond x = 2 round y = 0
+    cov.add_walls(np.vstack([wall(2.0, -20.0, 2.5), wall(2.0, 3.5, 20.0)]))  # a 1 m door at y = 3
+    rim = cov.frontier(NONE, clearance=0.26)
+    pts, w = cov.targets(rim, (0.0, 0.0), 0.2)
+    assert len(pts) == len(rim) + 1 and w[-1] == 1.0
+    assert math.dist(pts[-1], (2.0, 3.0)) < 0.7, pts[-1]

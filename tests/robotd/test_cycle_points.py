@@ -1,4 +1,5 @@
-"""Obstacle points accumulate across cycles; a newer navigation polygon clears those it saw as free."""
+"""Obstacle and exploration points accumulate across cycles; a newer navigation polygon clears the
+obstacle points it saw as free, and the exploration points it or an earlier one covers."""
 
 from __future__ import annotations
 
@@ -17,9 +18,11 @@ def _cycle() -> Cycle:
                  lambda *a: None)  # fmt: skip
 
 
-def _update(x: float, obstacles: list[tuple[float, float]], unseen_within: float = 0.0) -> MapUpdate:
+def _update(x: float, obstacles: list[tuple[float, float]], unseen_within: float = 0.0,
+            exploration: list[tuple[float, float]] | None = None) -> MapUpdate:  # fmt: skip
     poly, obst = SQUARE + np.array([x, 0.0]), np.array(obstacles).reshape(-1, 2)
-    nav = NavPolygon(Pose2D(x, 0.0, 0.0), poly, obst, np.zeros((0, 2)), unseen_within)
+    expl = np.array(exploration or []).reshape(-1, 2)
+    nav = NavPolygon(Pose2D(x, 0.0, 0.0), poly, obst, expl, unseen_within)
     return MapUpdate(navpoly=nav)
 
 
@@ -39,3 +42,13 @@ def test_nothing_is_cleared_within_the_blind_zone() -> None:
     c._accumulate({"boticelli": _update(0.0, [(1.3, 0.0)])})  # the goal post, seen from afar
     c._accumulate({"boticelli": _update(1.0, [], unseen_within=0.5)})  # now 0.3 m from it: blind
     assert len(c.obstacles) == 1
+
+
+def test_exploration_points_an_earlier_polygon_covers_are_not_new() -> None:
+    # the second polygon's rim behind the robot (x = 0.5) lies inside the first: explored already
+    c = _cycle()
+    c._accumulate({"boticelli": _update(0.0, [], exploration=[(1.0, 0.0), (-1.0, 0.5)])})
+    c._accumulate({"boticelli": _update(1.5, [], exploration=[(0.5, 0.0), (2.5, 0.0), (1.5, 1.0)])})
+    kept = {tuple(np.round(p, 2)) for p in c.exploration}
+    # (1.0, 0) is inside the newer polygon; (0.5, 0) inside the older one
+    assert kept == {(-1.0, 0.5), (2.5, 0.0), (1.5, 1.0)}
