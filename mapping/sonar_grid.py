@@ -203,6 +203,15 @@ class SonarGrid:
         prob[untrusted] = np.minimum(prob[untrusted], cap)
         return OccupancyGrid(prob.astype(np.float32), self.p.resolution, origin)
 
+    def free_points(self, x: float, y: float, within: float) -> F64:
+        """Centres [m] of the cells within `within` of (x, y) that the beams have found free
+        (log-odds below minus the occupied level)."""
+        jj, ii = np.nonzero(self.logodds < -self.p.occupied)
+        if len(jj) == 0:
+            return np.zeros((0, 2))
+        pts = self.origin + (np.column_stack([ii, jj]) + 0.5) * self.p.resolution
+        return pts[np.hypot(pts[:, 0] - x, pts[:, 1] - y) <= within]
+
     def occupied_points(self, x: float, y: float, within: float, trusted: bool = True) -> F64:
         """Centres [m] of the occupied cells within `within` of (x, y), placed from within
         `trusted_range` (or from anywhere, `trusted=False`: what may hide the floor, not what the

@@ -16,7 +16,8 @@ until the sonar has it the floor beyond is counted as seen: the frontier of that
 outside the room, and a robot drawn to it by the planner's cones (which know only the walls near
 the robot) drove at the wall (office: a third of the frontier lay behind the plain walls, and
 the robot circled the room instead of leaving by the door). So the raster also keeps the walls
-the sonar has found (`add_walls`, never forgotten: they are the building); they hide the floor
+the sonar has found (`add_walls`: kept beyond the sonar's reach, cleared where its beams later
+pass; a union of every arc ever occupied smeared 1 m blobs round the boxes); they hide the floor
 from later frames, and `targets` weakens the pull of the frontier points behind them and adds a
 waypoint on the way round the walls to the nearest of those.
 """
@@ -84,13 +85,18 @@ class FloorCoverage:
         ok = (rc[:, 0] >= 0) & (rc[:, 0] < self.seen.shape[1]) & (rc[:, 1] >= 0) & (rc[:, 1] < self.seen.shape[0])
         return rc[ok, 1], rc[ok, 0]
 
-    def add_walls(self, pts: F64) -> None:
-        """Occupied points (N, 2) [m] the sonar placed: walls from now on."""
-        pts = np.asarray(pts, np.float64).reshape(-1, 2)
-        if not len(pts):
+    def add_walls(self, occupied: F64, free: F64) -> None:
+        """What the sonar says now [m, (N, 2) each]: cells with an occupied point are walls, cells
+        with a free point (and none occupied) are not; cells it says nothing of keep their state
+        (the sonar grid's evidence fades, and a wall out of its reach is still there)."""
+        occupied = np.asarray(occupied, np.float64).reshape(-1, 2)
+        free = np.asarray(free, np.float64).reshape(-1, 2)
+        both = np.vstack([occupied, free])
+        if not len(both):
             return
-        self._ensure(pts.min(axis=0), pts.max(axis=0))
-        self.walls[self._cells(pts)] = True
+        self._ensure(both.min(axis=0), both.max(axis=0))
+        self.walls[self._cells(free)] = False
+        self.walls[self._cells(occupied)] = True
 
     def wall_points(self, x: float, y: float, within: float) -> F64:
         """Centres [m] of the wall cells within `within` of (x, y)."""

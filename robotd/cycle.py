@@ -274,8 +274,10 @@ class Cycle:
             occ = self.sonar_grid.occupied_points(look.pose.x, look.pose.y, self.coverage.params.max_range, False)
         if len(occ):
             obstacles = np.vstack([obstacles, thin_points(occ, 0.1)])
-        # what the sonar placed from near (narrow arcs, no bridged passages) is a wall from now on
-        self.coverage.add_walls(self.sonar_grid.occupied_points(look.pose.x, look.pose.y, SONAR_OBSTACLE_RANGE))
+        # what the sonar placed from near (narrow arcs, no bridged passages) is a wall until its beams pass there
+        x, y = look.pose.x, look.pose.y
+        self.coverage.add_walls(self.sonar_grid.occupied_points(x, y, SONAR_OBSTACLE_RANGE),
+                                self.sonar_grid.free_points(x, y, SONAR_OBSTACLE_RANGE))  # fmt: skip
         for v in look.views:
             self.coverage.add_view(v.camera_pose(), v.intrinsics, obstacles)
         here = np.array([[look.pose.x, look.pose.y]])

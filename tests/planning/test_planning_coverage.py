@@ -77,7 +77,7 @@ def test_a_wall_the_sonar_found_later_hides_the_floor_and_weakens_the_frontier_b
     pts, w = cov.targets(rim, (0.0, 0.0), 0.2)
     np.testing.assert_array_equal(pts, rim)  # no walls: all of it, in full
     np.testing.assert_array_equal(w, 1.0)
-    cov.add_walls(wall(2.0, -20.0, 20.0))
+    cov.add_walls(wall(2.0, -20.0, 20.0), NONE)
     rim = cov.frontier(NONE, clearance=0.26)
     pts, w = cov.targets(rim, (0.0, 0.0), 0.2)
     behind = rim[:, 0] > 2.0
@@ -92,8 +92,20 @@ def test_a_wall_the_sonar_found_later_hides_the_floor_and_weakens_the_frontier_b
 def test_the_frontier_beyond_a_door_gives_a_waypoint_in_the_doorway() -> None:
     cov = FloorCoverage(CoverageParams(max_range=3.0))
     cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)  # sees floor beyond x = 2 round y = 0
-    cov.add_walls(np.vstack([wall(2.0, -20.0, 2.5), wall(2.0, 3.5, 20.0)]))  # a 1 m door at y = 3
+    cov.add_walls(np.vstack([wall(2.0, -20.0, 2.5), wall(2.0, 3.5, 20.0)]), NONE)  # a 1 m door at y = 3
     rim = cov.frontier(NONE, clearance=0.26)
     pts, w = cov.targets(rim, (0.0, 0.0), 0.2)
     assert len(pts) == len(rim) + 1 and w[-1] == 1.0
     assert math.dist(pts[-1], (2.0, 3.0)) < 0.7, pts[-1]
+
+
+def test_walls_stay_beyond_the_sonars_reach_and_clear_where_its_beams_pass() -> None:
+    cov = FloorCoverage()
+    cov.add_walls(np.vstack([wall(2.0, -1.0, 1.0), wall(-2.0, -1.0, 1.0)]), NONE)
+    n = int(cov.walls.sum())
+    cov.add_walls(NONE, NONE)  # the sonar says nothing (faded, or out of reach): kept
+    assert int(cov.walls.sum()) == n
+    cov.add_walls(NONE, wall(2.0, -1.0, 1.0))  # a beam went through: it was a wrong arc
+    assert 0 < int(cov.walls.sum()) < n
+    assert not cov.walls[cov._cells(np.array([[2.0, 0.0]]))].any()
+    assert cov.walls[cov._cells(np.array([[-2.0, 0.0]]))].all()
