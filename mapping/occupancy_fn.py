@@ -64,9 +64,6 @@ class OccupancyParams:
     # of 0.9 s but fits some scans worse (see `OccupancyTrainer`)
     pair_epochs: int = 0
     final_epochs: int = 1
-    # > 0: the batch fit runs once this many pairs are in (in the LOOK's worker, while the PTU takes
-    # the rest), and the later pairs' samples join it in `final_epochs` more epochs in `finish`
-    early_pairs: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -227,8 +224,6 @@ class OccupancyTrainer:
         self.aln = _occupancy_aln(params)
         self.report: TrainReport | None = None
         self.n_points = 0
-        self.n_pairs = 0
-        self.early = False  # the batch fit ran at `early_pairs`
         self._X: list[F64] = []
         self._y: list[F64] = []
 
@@ -236,29 +231,23 @@ class OccupancyTrainer:
         return _aln_samples(np.concatenate(self._X), np.concatenate(self._y), self.params)
 
     def add(self, X: F64, y: F64, n_points: int) -> None:
-        """The samples (from `training_samples`) of one pair's `n_points` points (none: a pair that saw nothing)."""
-        self.n_pairs += 1
-        if len(y):
-            self._X.append(np.asarray(X, dtype=np.float64))
-            self._y.append(np.asarray(y, dtype=np.float64))
-            self.n_points += n_points
-        if self.n_points < self.min_points:
+        """The samples (from `training_samples`) of one pair's `n_points` points."""
+        if len(y) == 0:
             return
-        if self.params.pair_epochs > 0 and len(y):
+        self._X.append(np.asarray(X, dtype=np.float64))
+        self._y.append(np.asarray(y, dtype=np.float64))
+        self.n_points += n_points
+        if self.n_points >= self.min_points and self.params.pair_epochs > 0:
             Xp, yp, sw = self._samples()
             cfg = replace(self.params.train, max_epochs=self.params.pair_epochs)
             self.report = self.aln.train(Xp, yp, cfg, sample_weight=sw)
-        elif self.n_pairs == self.params.early_pairs:
-            Xp, yp, sw = self._samples()
-            self.report = self.aln.train(Xp, yp, self.params.train, sample_weight=sw)
-            self.early = True
 
     def finish(self) -> OccupancyFunction | None:
         """The scan's occupancy function and its inverse; None with fewer than `min_points` points."""
         if self.n_points < self.min_points:
             return None
         Xp, yp, sw = self._samples()
-        epochs = self.params.final_epochs if self.params.pair_epochs > 0 or self.early else self.params.train.max_epochs
+        epochs = self.params.final_epochs if self.params.pair_epochs > 0 else self.params.train.max_epochs
         self.report = self.aln.train(Xp, yp, replace(self.params.train, max_epochs=epochs), sample_weight=sw)
         return OccupancyFunction(self.frame, self.aln, self.aln.invert(2), self.report, len(yp), self.params.seam)
 

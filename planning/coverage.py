@@ -16,8 +16,9 @@ until the sonar has it the floor beyond is counted as seen: the frontier of that
 outside the room, and a robot drawn to it by the planner's cones (which know only the walls near
 the robot) drove at the wall (office: a third of the frontier lay behind the plain walls, and
 the robot circled the room instead of leaving by the door). So the raster also keeps the walls
-the sonar has found (`add_walls`: kept beyond the sonar's reach, cleared where its beams later
-pass; a union of every arc ever occupied smeared 1 m blobs round the boxes); they hide the floor
+the sonar has found (`add_walls`: occupied at 3 LOOKs in a row, kept beyond the sonar's reach,
+cleared where its beams later pass; a union of every arc ever occupied smeared 1 m blobs round
+the boxes, and walls across open floor hid it from the camera); they hide the floor
 from later frames, and `targets` weakens the pull of the frontier points behind them and adds a
 waypoint on the way round the walls to the nearest of those.
 """
@@ -43,13 +44,21 @@ class CoverageParams:
     bearing_bin: float = math.radians(2.0)  # occlusion by known obstacles, per bearing bin
     spacing: float = 0.4  # [m] frontier points are thinned to one per cell of this size
     min_frontier: int = 3  # frontier cells a thinning cell needs to give a point (ignores specks)
+    wall_looks: int = 3  # LOOKs in a row the sonar must find a cell occupied before it is a wall
     behind_weight: float = 0.25  # cone weight of an exploration point behind a wall the sonar found
+    gain_radius: float = 1.0  # [m] `gain`: the unseen share of the floor within this of a frontier point ...
+    gain_ref: float = 0.5  # ... over this is its weight (the rim of an open unseen area has about half) ...
+    gain_floor: float = 0.1  # ... but at least this
 
     def __post_init__(self) -> None:
         if not (self.resolution > 0 and self.max_range > 0 and self.bearing_bin > 0 and self.spacing > 0):
             raise ValueError("coverage: resolution, max_range, bearing_bin and spacing must be > 0")
-        if not 0.0 < self.behind_weight <= 1.0:
-            raise ValueError("coverage: behind_weight must be in (0, 1]")
+        if not (0.0 < self.behind_weight <= 1.0 and 0.0 < self.gain_floor <= 1.0):
+            raise ValueError("coverage: behind_weight and gain_floor must be in (0, 1]")
+        if self.wall_looks < 1:
+            raise ValueError("coverage: wall_looks must be >= 1")
+        if not (self.gain_radius > 0 and self.gain_ref > 0):
+            raise ValueError("coverage: gain_radius and gain_ref must be > 0")
 
 
 class FloorCoverage:
@@ -60,6 +69,7 @@ class FloorCoverage:
         self.origin = np.zeros(2)  # world position of cell (0, 0)'s corner [m]
         self.seen = np.zeros((0, 0), bool)  # (rows = y, cols = x)
         self.walls = np.zeros((0, 0), bool)  # cells the sonar found occupied, same raster
+        self._wall_looks = np.zeros((0, 0), np.uint8)  # LOOKs in a row that found each cell occupied
 
     def _ensure(self, lo: F64, hi: F64) -> None:
         """Grow the raster (with a margin) to cover [lo, hi]."""
@@ -72,31 +82,44 @@ class FloorCoverage:
         new_lo = np.floor((np.minimum(lo, cur_lo if rows else lo) - margin) / res) * res
         new_hi = np.maximum(hi, cur_hi if rows else hi) + margin
         shape = np.ceil((new_hi - new_lo) / res).astype(int)
-        grown = np.zeros((2, int(shape[1]), int(shape[0])), bool)
+        grown = np.zeros((3, int(shape[1]), int(shape[0])), np.uint8)
         if rows:
             c0, r0 = np.round((cur_lo - new_lo) / res).astype(int)
-            grown[0, r0 : r0 + rows, c0 : c0 + cols] = self.seen
-            grown[1, r0 : r0 + rows, c0 : c0 + cols] = self.walls
-        self.origin, self.seen, self.walls = new_lo, grown[0], grown[1]
+            for i, a in enumerate((self.seen, self.walls, self._wall_looks)):
+                grown[i, r0 : r0 + rows, c0 : c0 + cols] = a
+        self.origin, self.seen, self.walls = new_lo, grown[0].astype(bool), grown[1].astype(bool)
+        self._wall_looks = grown[2]
+
+    def _inside(self, pts: F64) -> NDArray[np.bool_]:
+        rc = np.floor((np.asarray(pts, np.float64).reshape(-1, 2) - self.origin) / self.params.resolution).astype(int)
+        return np.asarray(
+            (rc[:, 0] >= 0) & (rc[:, 0] < self.seen.shape[1]) & (rc[:, 1] >= 0) & (rc[:, 1] < self.seen.shape[0])
+        )
 
     def _cells(self, pts: F64) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
         """(rows, cols) of points (N, 2) [m] inside the raster."""
         rc = np.floor((np.asarray(pts, np.float64).reshape(-1, 2) - self.origin) / self.params.resolution).astype(int)
-        ok = (rc[:, 0] >= 0) & (rc[:, 0] < self.seen.shape[1]) & (rc[:, 1] >= 0) & (rc[:, 1] < self.seen.shape[0])
+        ok = self._inside(pts)
         return rc[ok, 1], rc[ok, 0]
 
     def add_walls(self, occupied: F64, free: F64) -> None:
-        """What the sonar says now [m, (N, 2) each]: cells with an occupied point are walls, cells
-        with a free point (and none occupied) are not; cells it says nothing of keep their state
-        (the sonar grid's evidence fades, and a wall out of its reach is still there)."""
+        """What the sonar says at a LOOK [m, (N, 2) each]: a cell with an occupied point at
+        `wall_looks` LOOKs in a row is a wall (a wide beam's arc is briefly occupied beside what
+        it hit), one with a free point is not; cells it says nothing of keep their state (the
+        sonar grid's evidence fades, and a wall out of its reach is still there)."""
         occupied = np.asarray(occupied, np.float64).reshape(-1, 2)
         free = np.asarray(free, np.float64).reshape(-1, 2)
         both = np.vstack([occupied, free])
         if not len(both):
             return
         self._ensure(both.min(axis=0), both.max(axis=0))
-        self.walls[self._cells(free)] = False
-        self.walls[self._cells(occupied)] = True
+        fr, fc = self._cells(free)
+        self._wall_looks[fr, fc] = 0
+        self.walls[fr, fc] = False
+        orr, oc = self._cells(occupied)
+        looks = np.minimum(self._wall_looks[orr, oc].astype(int) + 1, 255)
+        self._wall_looks[orr, oc] = looks
+        self.walls[orr, oc] |= looks >= self.params.wall_looks
 
     def wall_points(self, x: float, y: float, within: float) -> F64:
         """Centres [m] of the wall cells within `within` of (x, y)."""
@@ -197,7 +220,27 @@ class FloorCoverage:
         c = np.clip(rc[..., 0], 0, free.shape[1] - 1)
         return np.asarray(free[r, c].all(axis=1))
 
-    def targets(self, pts: F64, start: tuple[float, float], clearance: float) -> tuple[F64, F64]:
+    def gain(self, pts: F64) -> F64:
+        """Cone weights (K,) in [gain_floor, 1] of exploration points (K, 2): the share of the floor
+        within `gain_radius` that is unseen and no wall, over `gain_ref` (the information a look
+        from there may bring: a frontier speck behind a box against the edge of an unseen room)."""
+        p, res = self.params, self.params.resolution
+        pts = np.asarray(pts, np.float64).reshape(-1, 2)
+        if not len(pts) or not self.seen.size:
+            return np.ones(len(pts))
+        k = 2 * round(p.gain_radius / res) + 1
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)).astype(np.float32)
+        unseen = (~self.seen & ~self.walls).astype(np.float32)
+        share = cv2.filter2D(unseen, -1, disc / disc.sum(), borderType=cv2.BORDER_CONSTANT)
+        rows, cols = self._cells(pts)
+        out = np.ones(len(pts))  # outside the raster: all unseen
+        inside = self._inside(pts)
+        out[inside] = share[rows, cols]
+        return np.clip(out / p.gain_ref, p.gain_floor, 1.0)
+
+    def targets(
+        self, pts: F64, start: tuple[float, float], clearance: float, weights: F64 | None = None
+    ) -> tuple[F64, F64]:
         """Exploration points `pts` (K, 2) with weights for their cones, and a waypoint: a point
         in sight past the walls (the straight line to it keeps `clearance` from every wall) keeps
         weight 1, the others `behind_weight`; for the nearest of those that a way round the walls
@@ -205,13 +248,13 @@ class FloorCoverage:
         only the walls near the robot, and its cones pull straight through the others). Every
         point stays: the sonar's walls are not exact enough to rule one out."""
         pts = np.asarray(pts, np.float64).reshape(-1, 2)
-        weights = np.ones(len(pts))
+        weights = np.ones(len(pts)) if weights is None else np.array(weights, np.float64).reshape(-1)
         if not len(pts) or not self.walls.any():
             return pts, weights
         free = self._free(clearance)
         here = np.asarray(start, np.float64)
         sight = self._in_sight(free, here, pts)
-        weights[~sight] = self.params.behind_weight
+        weights[~sight] *= self.params.behind_weight
         if sight.all():
             return pts, weights
         geo = self._geodesic(start, free)

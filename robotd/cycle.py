@@ -482,11 +482,15 @@ class Cycle:
         grid = _occupancy_grid(updates)
         feats = tuple(f for u in updates.values() for f in u.features)
         attract = np.vstack([self.exploration, self.frontier])
+        # a frontier point pulls by how much unseen floor lies round it (a speck behind a box, little)
+        weights = np.concatenate([np.ones(len(self.exploration)), self.coverage.gain(self.frontier)])
         region = np.array(self.cfg.planning.explore_region, dtype=np.float64).reshape(-1, 2)
         if len(region) and len(attract):
-            attract = attract[inside_polygon(attract, region)]
+            inside = inside_polygon(attract, region)
+            attract, weights = attract[inside], weights[inside]
         # the walls the sonar found: a weaker pull through them, and a waypoint round them
-        attract, weights = self.coverage.targets(attract, (pose.x, pose.y), WALL_CLEARANCE * self.cfg.robot.radius)
+        attract, weights = self.coverage.targets(attract, (pose.x, pose.y), WALL_CLEARANCE * self.cfg.robot.radius,
+                                                 weights)  # fmt: skip
         return PlanInput(
             pose=pose,
             mode="auto" if mode == "auto" else "explore",

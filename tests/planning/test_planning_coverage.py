@@ -70,7 +70,7 @@ def test_a_wall_the_sonar_found_later_hides_the_floor_and_weakens_the_frontier_b
     # it as seen and its rim there is a frontier; once the sonar has the wall, the rim behind it
     # pulls less (the way round is long: a waypoint on this side stands for it), and the wall
     # hides the floor from later views
-    cov = FloorCoverage(CoverageParams(max_range=3.0))
+    cov = FloorCoverage(CoverageParams(max_range=3.0, wall_looks=1))
     cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)
     rim = cov.frontier(NONE, clearance=0.26)
     assert np.any(rim[:, 0] > 2.2)
@@ -90,7 +90,7 @@ def test_a_wall_the_sonar_found_later_hides_the_floor_and_weakens_the_frontier_b
 
 
 def test_the_frontier_beyond_a_door_gives_a_waypoint_in_the_doorway() -> None:
-    cov = FloorCoverage(CoverageParams(max_range=3.0))
+    cov = FloorCoverage(CoverageParams(max_range=3.0, wall_looks=1))
     cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)  # sees floor beyond x = 2 round y = 0
     cov.add_walls(np.vstack([wall(2.0, -20.0, 2.5), wall(2.0, 3.5, 20.0)]), NONE)  # a 1 m door at y = 3
     rim = cov.frontier(NONE, clearance=0.26)
@@ -99,13 +99,34 @@ def test_the_frontier_beyond_a_door_gives_a_waypoint_in_the_doorway() -> None:
     assert math.dist(pts[-1], (2.0, 3.0)) < 0.7, pts[-1]
 
 
-def test_walls_stay_beyond_the_sonars_reach_and_clear_where_its_beams_pass() -> None:
+def test_a_wall_is_what_the_sonar_finds_at_three_looks_and_its_beams_can_clear_it() -> None:
     cov = FloorCoverage()
-    cov.add_walls(np.vstack([wall(2.0, -1.0, 1.0), wall(-2.0, -1.0, 1.0)]), NONE)
+    both = np.vstack([wall(2.0, -1.0, 1.0), wall(-2.0, -1.0, 1.0)])
+    cov.add_walls(both, NONE)
+    cov.add_walls(both, NONE)
+    assert not cov.walls.any()  # a wide beam's arc is briefly occupied beside what it hit
+    cov.add_walls(both, NONE)
     n = int(cov.walls.sum())
+    assert n > 0
     cov.add_walls(NONE, NONE)  # the sonar says nothing (faded, or out of reach): kept
     assert int(cov.walls.sum()) == n
     cov.add_walls(NONE, wall(2.0, -1.0, 1.0))  # a beam went through: it was a wrong arc
     assert 0 < int(cov.walls.sum()) < n
     assert not cov.walls[cov._cells(np.array([[2.0, 0.0]]))].any()
     assert cov.walls[cov._cells(np.array([[-2.0, 0.0]]))].all()
+
+
+def test_a_frontier_point_pulls_by_the_unseen_floor_round_it() -> None:
+    cov = FloorCoverage()
+    cov._ensure(np.array([-3.0, -3.0]), np.array([6.0, 6.0]))
+    x = cov.origin[0] + (np.arange(cov.seen.shape[1]) + 0.5) * 0.1
+    y = cov.origin[1] + (np.arange(cov.seen.shape[0]) + 0.5) * 0.1
+    gx, gy = np.meshgrid(x, y)
+    cov.seen[:] = gx < 3.0  # an unseen room beyond x = 3 ...
+    cov.seen[np.hypot(gx - 1.0, gy - 1.0) < 0.2] = False  # ... and a speck behind a box
+    w = cov.gain(np.array([[2.95, 0.0], [1.25, 1.0], [-2.0, -2.0]]))
+    assert w[0] > 0.8  # the room's rim: about half of its disc unseen
+    assert 0.1 <= w[1] < 0.3  # the speck's
+    assert w[2] == 0.1  # nothing unseen near: the floor weight
+    cov.walls[gx > 3.0] = True  # unless what lies beyond is wall
+    assert cov.gain(np.array([[2.95, 0.0]]))[0] < 0.2
