@@ -206,18 +206,18 @@ class SonarGrid:
     def free_points(self, x: float, y: float, within: float) -> F64:
         """Centres [m] of the cells within `within` of (x, y) that the beams have found free
         (log-odds below minus the occupied level)."""
-        jj, ii = np.nonzero(self.logodds < -self.p.occupied)
-        if len(jj) == 0:
-            return np.zeros((0, 2))
-        pts = self.origin + (np.column_stack([ii, jj]) + 0.5) * self.p.resolution
-        return pts[np.hypot(pts[:, 0] - x, pts[:, 1] - y) <= within]
+        return self._points(self.logodds < -self.p.occupied, x, y, within)
 
     def occupied_points(self, x: float, y: float, within: float, trusted: bool = True) -> F64:
         """Centres [m] of the occupied cells within `within` of (x, y), placed from within
         `trusted_range` (or from anywhere, `trusted=False`: what may hide the floor, not what the
         robot must keep clear of)."""
         occ = self.logodds > self.p.occupied
-        jj, ii = np.nonzero(occ & (self.placed_from <= self.p.trusted_range) if trusted else occ)
+        return self._points(occ & (self.placed_from <= self.p.trusted_range) if trusted else occ, x, y, within)
+
+    def _points(self, mask: NDArray[np.bool_], x: float, y: float, within: float) -> F64:
+        """Centres [m] of the cells of `mask` within `within` of (x, y)."""
+        jj, ii = np.nonzero(mask)
         if len(jj) == 0:
             return np.zeros((0, 2))
         pts = self.origin + (np.column_stack([ii, jj]) + 0.5) * self.p.resolution

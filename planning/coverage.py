@@ -90,17 +90,21 @@ class FloorCoverage:
         self.origin, self.seen, self.walls = new_lo, grown[0].astype(bool), grown[1].astype(bool)
         self._wall_looks = grown[2]
 
-    def _inside(self, pts: F64) -> NDArray[np.bool_]:
+    def _index(self, pts: F64) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.bool_]]:
+        """(rows, cols) of points (N, 2) [m], and whether each lies inside the raster."""
         rc = np.floor((np.asarray(pts, np.float64).reshape(-1, 2) - self.origin) / self.params.resolution).astype(int)
-        return np.asarray(
-            (rc[:, 0] >= 0) & (rc[:, 0] < self.seen.shape[1]) & (rc[:, 1] >= 0) & (rc[:, 1] < self.seen.shape[0])
-        )
+        r, c = rc[:, 1], rc[:, 0]
+        return r, c, np.asarray((r >= 0) & (r < self.seen.shape[0]) & (c >= 0) & (c < self.seen.shape[1]))
 
     def _cells(self, pts: F64) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """(rows, cols) of points (N, 2) [m] inside the raster."""
-        rc = np.floor((np.asarray(pts, np.float64).reshape(-1, 2) - self.origin) / self.params.resolution).astype(int)
-        ok = self._inside(pts)
-        return rc[ok, 1], rc[ok, 0]
+        """(rows, cols) of the points (N, 2) [m] inside the raster."""
+        r, c, ok = self._index(pts)
+        return r[ok], c[ok]
+
+    def _centres(self, rows: NDArray[np.intp], cols: NDArray[np.intp]) -> F64:
+        """Cell centres (N, 2) [m]."""
+        res = self.params.resolution
+        return np.column_stack([self.origin[0] + (cols + 0.5) * res, self.origin[1] + (rows + 0.5) * res])
 
     def add_walls(self, occupied: F64, free: F64) -> None:
         """What the sonar says at a LOOK [m, (N, 2) each]: a cell with an occupied point at
@@ -123,9 +127,7 @@ class FloorCoverage:
 
     def wall_points(self, x: float, y: float, within: float) -> F64:
         """Centres [m] of the wall cells within `within` of (x, y)."""
-        r, c = np.nonzero(self.walls)
-        pts = np.column_stack([self.origin[0] + (c + 0.5) * self.params.resolution,
-                               self.origin[1] + (r + 0.5) * self.params.resolution])  # fmt: skip
+        pts = self._centres(*np.nonzero(self.walls))
         return pts[np.hypot(pts[:, 0] - x, pts[:, 1] - y) <= within]
 
     def add_view(self, pose: CameraPose, intrinsics: Intrinsics, obstacles: F64) -> int:
@@ -159,18 +161,16 @@ class FloorCoverage:
     def frontier(self, obstacles: F64, clearance: float) -> F64:
         """Exploration points (K, 2) [m]: thinned frontier cells at least `clearance` from
         obstacles and walls."""
-        p, res = self.params, self.params.resolution
+        p = self.params
         if not self.seen.any():
             return np.zeros((0, 2))
         seen = self.seen.astype(np.uint8)
         unseen_near = cv2.dilate(1 - seen, np.ones((3, 3), np.uint8)).astype(bool)
-        edge = self.seen & unseen_near
-        wr, wc = np.nonzero(self.walls)
-        if len(wr):
-            walls = np.column_stack([self.origin[0] + (wc + 0.5) * res, self.origin[1] + (wr + 0.5) * res])
-            obstacles = np.vstack([np.asarray(obstacles, np.float64).reshape(-1, 2), walls])
-        r, c = np.nonzero(edge)
-        pts = np.column_stack([self.origin[0] + (c + 0.5) * res, self.origin[1] + (r + 0.5) * res])
+        if self.walls.any():
+            obstacles = np.vstack(
+                [np.asarray(obstacles, np.float64).reshape(-1, 2), self._centres(*np.nonzero(self.walls))]
+            )
+        pts = self._centres(*np.nonzero(self.seen & unseen_near))
         if len(obstacles) and len(pts):
             pts = pts[_min_distance(pts, obstacles) >= clearance]
         if not len(pts):
@@ -232,10 +232,9 @@ class FloorCoverage:
         disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)).astype(np.float32)
         unseen = (~self.seen & ~self.walls).astype(np.float32)
         share = cv2.filter2D(unseen, -1, disc / disc.sum(), borderType=cv2.BORDER_CONSTANT)
-        rows, cols = self._cells(pts)
+        rows, cols, inside = self._index(pts)
         out = np.ones(len(pts))  # outside the raster: all unseen
-        inside = self._inside(pts)
-        out[inside] = share[rows, cols]
+        out[inside] = share[rows[inside], cols[inside]]
         return np.clip(out / p.gain_ref, p.gain_floor, 1.0)
 
     def targets(
@@ -258,16 +257,14 @@ class FloorCoverage:
         if sight.all():
             return pts, weights
         geo = self._geodesic(start, free)
-        res = self.params.resolution
-        rows, cols = np.floor((pts - self.origin) / res).astype(int)[:, ::-1].T
-        inside = (rows >= 0) & (rows < geo.shape[0]) & (cols >= 0) & (cols < geo.shape[1])
+        rows, cols, inside = self._index(pts)
         g = np.full(len(pts), np.inf)
         g[inside] = geo[rows[inside], cols[inside]]
         others = np.flatnonzero(np.isfinite(g) & ~sight)
         if len(others):
             k = others[int(np.argmin(g[others]))]
             way = self._descend(geo, int(rows[k]), int(cols[k]))
-            xy = np.column_stack([self.origin[0] + (way[:, 1] + 0.5) * res, self.origin[1] + (way[:, 0] + 0.5) * res])
+            xy = self._centres(way[:, 0], way[:, 1])
             ok = np.flatnonzero(self._in_sight(free, here, xy))
             if len(ok):  # the way runs from the point to the robot: the first in sight is the farthest
                 pts, weights = np.vstack([pts, xy[ok[:1]]]), np.append(weights, 1.0)
