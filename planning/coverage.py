@@ -49,6 +49,7 @@ class CoverageParams:
     gain_radius: float = 1.0  # [m] `gain`: the unseen share of the floor within this of a frontier point ...
     gain_ref: float = 0.5  # ... over this is its weight (the rim of an open unseen area has about half) ...
     gain_floor: float = 0.1  # ... but at least this
+    waypoint_reach: float = 0.5  # [m] `targets` keeps its waypoint until the robot is this near it
 
     def __post_init__(self) -> None:
         if not (self.resolution > 0 and self.max_range > 0 and self.bearing_bin > 0 and self.spacing > 0):
@@ -57,8 +58,8 @@ class CoverageParams:
             raise ValueError("coverage: behind_weight and gain_floor must be in (0, 1]")
         if self.wall_looks < 1:
             raise ValueError("coverage: wall_looks must be >= 1")
-        if not (self.gain_radius > 0 and self.gain_ref > 0):
-            raise ValueError("coverage: gain_radius and gain_ref must be > 0")
+        if not (self.gain_radius > 0 and self.gain_ref > 0 and self.waypoint_reach > 0):
+            raise ValueError("coverage: gain_radius, gain_ref and waypoint_reach must be > 0")
 
 
 class FloorCoverage:
@@ -70,6 +71,7 @@ class FloorCoverage:
         self.seen = np.zeros((0, 0), bool)  # (rows = y, cols = x)
         self.walls = np.zeros((0, 0), bool)  # cells the sonar found occupied, same raster
         self._wall_looks = np.zeros((0, 0), np.uint8)  # LOOKs in a row that found each cell occupied
+        self.waypoint: F64 | None = None  # the last `targets` waypoint [m], kept while it is on the way
 
     def _ensure(self, lo: F64, hi: F64) -> None:
         """Grow the raster (with a margin) to cover [lo, hi]."""
@@ -245,9 +247,15 @@ class FloorCoverage:
         weight 1, the others `behind_weight`; for the nearest of those that a way round the walls
         reaches, the farthest point of that way in sight is added with weight 1 (the planner knows
         only the walls near the robot, and its cones pull straight through the others). Every
-        point stays: the sonar's walls are not exact enough to rule one out."""
+        point stays: the sonar's walls are not exact enough to rule one out.
+
+        The waypoint stays the same until the robot is within `waypoint_reach` of it or loses
+        sight of it: found afresh each cycle, a step toward it made another behind-wall point the
+        nearest, whose way showed a waypoint back where the robot came from (office, edges: 14
+        cycles to and fro between two poses 0.27 m apart)."""
         pts = np.asarray(pts, np.float64).reshape(-1, 2)
         weights = np.ones(len(pts)) if weights is None else np.array(weights, np.float64).reshape(-1)
+        kept, self.waypoint = self.waypoint, None
         if not len(pts) or not self.walls.any():
             return pts, weights
         free = self._free(clearance)
@@ -256,19 +264,28 @@ class FloorCoverage:
         weights[~sight] *= self.params.behind_weight
         if sight.all():
             return pts, weights
-        geo = self._geodesic(start, free)
+        near = kept is None or math.dist(kept, here) <= self.params.waypoint_reach
+        keep = not near and bool(self._in_sight(free, here, np.asarray(kept).reshape(1, 2))[0])
+        self.waypoint = kept if keep else self._waypoint(pts, sight, here, free)
+        if self.waypoint is not None:
+            pts, weights = np.vstack([pts, self.waypoint[None, :]]), np.append(weights, 1.0)
+        return pts, weights
+
+    def _waypoint(self, pts: F64, sight: NDArray[np.bool_], here: F64, free: NDArray[np.bool_]) -> F64 | None:
+        """The farthest point in sight on the way round the walls to the nearest point out of sight."""
+        geo = self._geodesic((float(here[0]), float(here[1])), free)
         rows, cols, inside = self._index(pts)
         g = np.full(len(pts), np.inf)
         g[inside] = geo[rows[inside], cols[inside]]
         others = np.flatnonzero(np.isfinite(g) & ~sight)
-        if len(others):
-            k = others[int(np.argmin(g[others]))]
-            way = self._descend(geo, int(rows[k]), int(cols[k]))
-            xy = self._centres(way[:, 0], way[:, 1])
-            ok = np.flatnonzero(self._in_sight(free, here, xy))
-            if len(ok):  # the way runs from the point to the robot: the first in sight is the farthest
-                pts, weights = np.vstack([pts, xy[ok[:1]]]), np.append(weights, 1.0)
-        return pts, weights
+        if not len(others):
+            return None
+        k = others[int(np.argmin(g[others]))]
+        way = self._descend(geo, int(rows[k]), int(cols[k]))
+        xy = self._centres(way[:, 0], way[:, 1])
+        ok = np.flatnonzero(self._in_sight(free, here, xy))
+        # the way runs from the point to the robot: the first in sight is the farthest
+        return xy[ok[0]].copy() if len(ok) else None
 
     @staticmethod
     def _descend(geo: F64, r: int, c: int) -> NDArray[np.intp]:

@@ -10,6 +10,8 @@ the simulated body had, how many cycles and how much (simulated and real) time i
 from __future__ import annotations
 
 import asyncio
+import dataclasses
+import json
 import math
 import time
 from collections.abc import Callable
@@ -212,10 +214,17 @@ async def run_explore(world: str, method: str, seed: int, *, budget_cycles: int,
     daemon = Daemon(cfg)
     t0 = time.monotonic()
     covered = asyncio.Event()
+    # per cycle: true pose (x, y [m], heading [deg]), plan reason, target (odometry), collisions so far
+    track: list[list[Any]] = []
 
     def on_record(rec: Any) -> None:
         if rec.truth is None:
             return
+        t, p = rec.truth, rec.plan
+        target = [round(v, 3) for v in p.target] if p is not None and p.target is not None else None
+        body = daemon.devices.sim.body if daemon.devices is not None and daemon.devices.sim is not None else None
+        track.append([round(t[0], 3), round(t[1], 3), round(math.degrees(t[2]), 1), p.reason if p else "", target,
+                      body.collisions if body is not None else -1])  # fmt: skip
         for v in rec.look.views[:: max(1, len(rec.look.views) // 15)]:
             cam = camera_pose(rec.truth[0], rec.truth[1], rec.truth[2], v.mount, v.pan, v.tilt)
             seen[...] |= visible_free(w, cam, v.intrinsics, res, origin, reach.shape, max_range=5.0)
@@ -247,7 +256,8 @@ async def run_explore(world: str, method: str, seed: int, *, budget_cycles: int,
         await task
     cover = int(np.count_nonzero(seen & reach)) / n_reach
     return {"world": world, "method": method, "seed": seed, "coverage": round(cover, 3), "collisions": collisions,
-            "cycles": cycles, "wall_time": round(time.monotonic() - t0, 1), "reason": reason}  # fmt: skip
+            "cycles": cycles, "wall_time": round(time.monotonic() - t0, 1), "reason": reason,
+            "track": track}  # fmt: skip
 
 
 def table(results: list[RunResult]) -> str:
@@ -269,7 +279,6 @@ def _child(world: str, method: str, seed: int, budget: int, time_scale: float,
            explore: bool) -> tuple[dict[str, Any] | None, str]:  # fmt: skip
     """One run in its own Python process (`--one`): a run's threads, ptys and GIL are its own, and
     `--jobs` runs several at once. Its JSON result, or None and why."""
-    import json
     import subprocess
     import sys
 
@@ -374,9 +383,6 @@ def main(argv: list[str] | None = None) -> int:
 
     setup_logging(args.log_level, "console")
     if args.one:
-        import dataclasses
-        import json
-
         world, method, seed = args.one.split(",")
         with tempfile.TemporaryDirectory(prefix="robotd-acceptance-") as tmp:
             if args.explore:
@@ -391,18 +397,16 @@ def main(argv: list[str] | None = None) -> int:
     worlds, methods = args.worlds.split(","), args.methods.split(",")
     seeds = range(args.first_seed, args.first_seed + args.runs)
     if args.explore:
-        print(explore_table(explore_all(worlds, methods, seeds, args.budget, args.time_scale, args.jobs)))
-        return 0
-    results = run_all(worlds, methods, seeds, args.budget, args.time_scale, args.jobs)
-    print(table(results))
+        explored = explore_all(worlds, methods, seeds, args.budget, args.time_scale, args.jobs)
+        print(explore_table(explored))
+        failed = [r for r in explored if not (r["coverage"] >= EXPLORE_GOAL and r["collisions"] == 0)]
+    else:
+        results = run_all(worlds, methods, seeds, args.budget, args.time_scale, args.jobs)
+        print(table(results))
+        failed = [dataclasses.asdict(r) for r in results if not (r.reached and r.collisions == 0)]
     if args.failures is not None:
-        import dataclasses
-        import json
-
         with args.failures.open("w") as f:
-            for r in results:
-                if not (r.reached and r.collisions == 0):
-                    f.write(json.dumps(dataclasses.asdict(r)) + "\n")
+            f.writelines(json.dumps(r) + "\n" for r in failed)
     return 0
 
 

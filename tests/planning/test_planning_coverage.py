@@ -99,6 +99,27 @@ def test_the_frontier_beyond_a_door_gives_a_waypoint_in_the_doorway() -> None:
     assert math.dist(pts[-1], (2.0, 3.0)) < 0.7, pts[-1]
 
 
+def test_the_waypoint_stays_until_the_robot_is_at_it_or_loses_sight_of_it() -> None:
+    # two doors as far from the robot: found afresh each cycle, a step toward one door's waypoint
+    # can make the other door nearer, and the robot went to and fro between two poses
+    cov = FloorCoverage(CoverageParams(max_range=3.0, wall_looks=1, waypoint_reach=0.5))
+    cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)
+    cov.add_walls(np.vstack([wall(2.0, -20.0, -3.0), wall(2.0, -2.0, 2.0), wall(2.0, 3.0, 20.0)]), NONE)
+    rim = cov.frontier(NONE, clearance=0.26)
+    first = cov.targets(rim, (0.0, 0.1), 0.2)[0][-1]
+    assert first[1] > 1.5 and cov.waypoint is not None and np.array_equal(cov.waypoint, first)  # the north door
+    fresh = FloorCoverage(cov.params)
+    fresh.seen, fresh.walls, fresh.origin = cov.seen.copy(), cov.walls.copy(), cov.origin.copy()
+    assert fresh.targets(rim, (0.0, -0.1), 0.2)[0][-1][1] < -1.5  # from 0.2 m south, afresh: the south door
+    np.testing.assert_array_equal(cov.targets(rim, (0.0, -0.1), 0.2)[0][-1], first)  # kept
+    near = (first[0] - 0.3, first[1] - 0.2)  # within reach of it: the next one
+    assert math.dist(cov.targets(rim, near, 0.2)[0][-1], first) > 0.1
+    cov.waypoint = first
+    cov.add_walls(wall(1.0, -5.0, 5.0), NONE)  # now out of sight from the start
+    pts = cov.targets(cov.frontier(NONE, clearance=0.26), (0.0, 0.0), 0.2)[0]
+    assert not any(np.array_equal(p, first) for p in pts)
+
+
 def test_a_wall_is_what_the_sonar_finds_at_three_looks_and_its_beams_can_clear_it() -> None:
     cov = FloorCoverage()
     both = np.vstack([wall(2.0, -1.0, 1.0), wall(-2.0, -1.0, 1.0)])
