@@ -92,9 +92,11 @@ def bench_scan(method: BoticelliMethod, views: list[View], pose: Pose2D) -> dict
     g, row["grid_cpu"], row["grid_wall"] = timed(grid)
     row["grid_bytes"] = g.nbytes
     # the daemon's way: pairs 1-14 integrated during the scan (`prepare`), THINK does the rest; with
-    # the default batch fit, and training pair by pair (occupancy.pair_epochs 3)
-    pairwise = replace(params, occupancy=replace(params.occupancy, pair_epochs=3))
-    for key, p in (("batch", params), ("pairwise", pairwise)):
+    # the default (the batch fit on pairs 1-14 during the scan, 2 epochs over all in THINK), the
+    # batch fit in THINK (occupancy.prefit_last 0), and training pair by pair (occupancy.pair_epochs 3)
+    batch = replace(params, occupancy=replace(params.occupancy, prefit_last=0))
+    pairwise = replace(params, occupancy=replace(params.occupancy, pair_epochs=3, final_epochs=1))
+    for key, p in (("prefit", params), ("batch", batch), ("pairwise", pairwise)):
         m = BoticelliMethod(p, method.intrinsics)
         t_prep = time.process_time()
         for n in range(2, len(views) - 1, 2):
@@ -125,7 +127,7 @@ def main() -> None:
         f"boticelli_aln_training: {med('aln_cpu'):.2f} s CPU ({med('aln_wall'):.2f} s wall) for "
         f"{med('aln_samples'):.0f} samples -> {med('aln_leaves'):.0f} pieces (goal <= 2 s)"
     )
-    for key in ("batch", "pairwise"):
+    for key in ("prefit", "batch", "pairwise"):
         print(
             f"boticelli_{key}_prepare: {med(f'{key}_prep_cpu'):.2f} s CPU for pairs 1-14 during the scan; "
             f"left for THINK after the last pair: {1000 * med(f'{key}_left_cpu'):.0f} ms CPU "

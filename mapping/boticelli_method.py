@@ -253,7 +253,7 @@ class BoticelliMethod:
             ]
         )
         frame = ScanFrame(centre, look.pose.heading)
-        self._work = _ScanWork(look.pose, frame, OccupancyTrainer(frame, self.params.occupancy))
+        self._work = _ScanWork(look.pose, frame, OccupancyTrainer(frame, self.params.occupancy, pairs=len(self.pans)))
         return self._work
 
     def _integrate(self, work: _ScanWork, views: Sequence[View]) -> None:
@@ -278,10 +278,11 @@ class BoticelliMethod:
             work.ev.append(df.evidence[keep])
             work.sig.append(df.sigma_r[keep])
             t1 = time.perf_counter()
+            X, y = np.zeros((0, 3)), np.zeros(0)  # an empty pair still counts toward the scan's pairs
             if keep.any():
                 X, y = training_samples(work.frame, work.cams[-1], work.pts[-1], work.ev[-1], work.sig[-1],
                                         p.occupancy.sensor)  # fmt: skip
-                work.trainer.add(X, y, int(keep.sum()))
+            work.trainer.add(X, y, int(keep.sum()))
             work.views.extend((a, b))
             work.stereo_s += t1 - t0
             work.aln_s += time.perf_counter() - t1

@@ -58,12 +58,14 @@ class OccupancyParams:
     seam: float = math.pi
     free_weight: float = 1.0  # least-squares weight of the zero-evidence (free space) samples
     train: ALNTrainConfig = field(default_factory=lambda: ALNTrainConfig(rmse=0.08, max_epochs=20, max_leaves=240))
-    # `OccupancyTrainer`: epochs after each stereo pair's samples, on all the scan's samples so far,
-    # then epochs over the whole scan at the end (1 = the refit only). 0 = the paper's one batch fit
-    # after the scan (`train.max_epochs`), the default: 3 + 1 leaves the method 45 ms of THINK instead
-    # of 0.9 s but fits some scans worse (see `OccupancyTrainer`)
+    # `OccupancyTrainer` with the scan's pair count (the default, see there): the paper's batch fit
+    # (`train.max_epochs`) runs once the scan holds all but `prefit_last` pairs, during the LOOK, and
+    # THINK trains `final_epochs` more over the whole scan. 0 = the batch fit in THINK only.
+    prefit_last: int = 1
+    final_epochs: int = 2
+    # or: `pair_epochs` after each pair's samples on all the scan's samples so far, then
+    # `final_epochs` at the end (measured with 3 + 1: THINK 45 ms but some scans fit clearly worse)
     pair_epochs: int = 0
-    final_epochs: int = 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,26 +206,37 @@ def fit_occupancy(frame: ScanFrame, X: F64, y: F64, params: OccupancyParams) -> 
 class OccupancyTrainer:
     """`fit_occupancy` one stereo pair at a time, so the training runs while the PTU scans.
 
-    Departure (speed): the paper trains the scan's ALN once, on all its samples (0.7 s of CPU,
-    most of a THINK). Here each pair's samples are added as the pair arrives and the tree, kept from
-    the pair before, trains `pair_epochs` more epochs on all samples so far; the new pair's samples
-    lie in their own pan sector, so the earlier pieces mostly stay and the new sector gets its
-    own. `finish` then trains `final_epochs` over the whole scan (1 = one refit of every piece).
-    The result depends only on the pairs and their order, never on timing. Measured with 3 + 1
-    epochs against the batch fit on the same scans: the daemon's THINK 92 ms instead of ~0.9 s
-    (`bench/bench_think.py`, arena), RMSE on the scan's samples 0.17 against 0.16, reachable coverage
-    of the polygon 0.723 / 0.713 against 0.736 / 0.724 (arena route, 2 noise seeds) and 0.449 against
-    0.468 (cluttered); some scans fit clearly worse (RMSE 0.25 against 0.18, coverage 0.41 against
-    0.66). Hence not the default (`pair_epochs` 0 trains once, in `finish`).
+    Departure (speed): the paper trains the scan's ALN once, on all its samples after the scan (0.6-1 s
+    of CPU, most of a THINK). Given the scan's pair count, the same batch fit here runs as soon as
+    all but `prefit_last` (1) pairs are in, in the LOOK's worker while the head takes the last
+    pair, and `finish` (THINK) trains `final_epochs` (2) more over the whole scan, which fits the
+    last pair's sector into the tree. Measured offline on 24 scans (6 arena route poses, 10
+    cluttered and 8 office random poses, `evaluate`-style: render, prepare pair by pair, think,
+    `polygon_truth`) against the batch fit: THINK's share of the training 45-87 ms median per
+    world instead of 630-700 ms, reachable polygon coverage 0.603 against 0.605 mean (arena
+    0.766 / 0.766, office 0.592 / 0.579, cluttered 0.513 / 0.528; single scans move by up to 0.2
+    either way, as the batch fit itself does under small changes), no polygon holding an
+    obstacle either way. `prefit_last` 2 lost one scan (coverage 0.11).
+
+    Without the pair count (or with `prefit_last` 0) it is the batch fit in `finish`; with
+    `pair_epochs` > 0 the tree, kept from the pair before, trains that many epochs on all samples
+    so far after each pair, then `final_epochs` in `finish` (3 + 1 against the batch: THINK 92 ms
+    instead of ~0.9 s in the daemon, reachable coverage 0.723 / 0.713 against 0.736 / 0.724 on
+    the arena route and 0.449 against 0.468 in cluttered; some scans fit clearly worse, RMSE
+    0.25 against 0.18, coverage 0.41 against 0.66). Either way the result depends only on the
+    pairs and their order, never on timing.
     """
 
-    def __init__(self, frame: ScanFrame, params: OccupancyParams, min_points: int = 10) -> None:
+    def __init__(self, frame: ScanFrame, params: OccupancyParams, min_points: int = 10, pairs: int = 0) -> None:
         self.frame = frame
         self.params = params
         self.min_points = min_points  # no ALN is trained on fewer points (nothing is known)
+        self.pairs = pairs  # pairs the scan will hold (0: unknown, no early batch fit)
         self.aln = _occupancy_aln(params)
         self.report: TrainReport | None = None
         self.n_points = 0
+        self._added = 0  # pairs added
+        self._prefit = False  # the batch fit ran on the first pairs (`prefit_last`)
         self._X: list[F64] = []
         self._y: list[F64] = []
 
@@ -232,22 +245,30 @@ class OccupancyTrainer:
 
     def add(self, X: F64, y: F64, n_points: int) -> None:
         """The samples (from `training_samples`) of one pair's `n_points` points."""
-        if len(y) == 0:
+        self._added += 1
+        if len(y):
+            self._X.append(np.asarray(X, dtype=np.float64))
+            self._y.append(np.asarray(y, dtype=np.float64))
+            self.n_points += n_points
+        if self.n_points < self.min_points:
             return
-        self._X.append(np.asarray(X, dtype=np.float64))
-        self._y.append(np.asarray(y, dtype=np.float64))
-        self.n_points += n_points
-        if self.n_points >= self.min_points and self.params.pair_epochs > 0:
+        p = self.params
+        if p.pair_epochs > 0:
+            if len(y):
+                Xp, yp, sw = self._samples()
+                self.report = self.aln.train(Xp, yp, replace(p.train, max_epochs=p.pair_epochs), sample_weight=sw)
+        elif p.prefit_last > 0 and self.pairs and self._added == self.pairs - p.prefit_last:
             Xp, yp, sw = self._samples()
-            cfg = replace(self.params.train, max_epochs=self.params.pair_epochs)
-            self.report = self.aln.train(Xp, yp, cfg, sample_weight=sw)
+            self.report = self.aln.train(Xp, yp, p.train, sample_weight=sw)
+            self._prefit = True
 
     def finish(self) -> OccupancyFunction | None:
         """The scan's occupancy function and its inverse; None with fewer than `min_points` points."""
         if self.n_points < self.min_points:
             return None
         Xp, yp, sw = self._samples()
-        epochs = self.params.final_epochs if self.params.pair_epochs > 0 else self.params.train.max_epochs
+        p = self.params
+        epochs = p.final_epochs if p.pair_epochs > 0 or self._prefit else p.train.max_epochs
         self.report = self.aln.train(Xp, yp, replace(self.params.train, max_epochs=epochs), sample_weight=sw)
         return OccupancyFunction(self.frame, self.aln, self.aln.invert(2), self.report, len(yp), self.params.seam)
 

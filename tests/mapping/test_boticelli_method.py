@@ -148,13 +148,13 @@ def test_views_must_come_in_pairs() -> None:
     assert np.allclose(up.navpoly.polygon, 0.0) and up.metrics["features"] == 0
 
 
-@pytest.mark.parametrize("pair_epochs", [0, 3])
-def test_preparing_during_the_look_gives_the_same_think(arena: World, pair_epochs: int) -> None:
+@pytest.mark.parametrize("training", [{}, {"prefit_last": 0}, {"pair_epochs": 3}])
+def test_preparing_during_the_look_gives_the_same_think(arena: World, training: dict[str, int]) -> None:
     """The daemon calls `prepare` on the views captured so far, whenever its worker is free; THINK on
     the whole LOOK must not depend on how often that ran, and a prepared scan of another LOOK is dropped."""
     pose = Pose2D(1.4, 2.2, math.radians(-30))
     ren = Renderer(arena, INTR)
-    params = dataclasses.replace(PARAMS, occupancy=OccupancyParams(pair_epochs=pair_epochs))
+    params = dataclasses.replace(PARAMS, occupancy=OccupancyParams(**training))
     alone, early = BoticelliMethod(params, INTR), BoticelliMethod(params, INTR)
     views = scan_views(ren, alone, pose, INTR, np.random.default_rng(3))
     ref = alone.think(Look(tuple(views), pose))

@@ -11,6 +11,7 @@ import pytest
 from mapping.navpoly import horizontal
 from mapping.occupancy_fn import (
     GridParams,
+    OccupancyFunction,
     OccupancyParams,
     OccupancyTrainer,
     ScanFrame,
@@ -158,6 +159,27 @@ def test_trainer_pair_by_pair_finds_the_wall_like_the_batch_fit() -> None:
         tr.add(X, y, n)
     occ = tr.finish()
     assert occ is not None and occ.report.epochs == 1
+    _fits_like_the_batch(occ, parts, params)
+
+
+def test_trainer_with_the_pair_count_fits_before_the_last_pairs_and_refits_at_the_end() -> None:
+    """`prefit_last`: the batch fit runs during the LOOK, `finish` only refits (THINK's share)."""
+    parts = _sector_samples()
+    params = OccupancyParams(prefit_last=1, final_epochs=2)
+    tr = OccupancyTrainer(FRAME, params, pairs=len(parts))
+    for X, y, n in parts[:-2]:
+        tr.add(X, y, n)
+    assert tr.report is None  # not yet
+    tr.add(*parts[-2])
+    assert tr.report is not None and tr.report.epochs > params.final_epochs  # the batch fit, on all but the last
+    tr.add(*parts[-1])
+    occ = tr.finish()
+    assert occ is not None and occ.report.epochs <= params.final_epochs
+    _fits_like_the_batch(occ, parts, params)
+
+
+def _fits_like_the_batch(occ: OccupancyFunction, parts: list[tuple[np.ndarray, np.ndarray, int]],
+                         params: OccupancyParams) -> None:  # fmt: skip
     batch = fit_occupancy(FRAME, np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
                           params)  # fmt: skip
     pans = np.linspace(-math.pi, math.pi, 72, endpoint=False)
