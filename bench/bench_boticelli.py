@@ -92,10 +92,10 @@ def bench_scan(method: BoticelliMethod, views: list[View], pose: Pose2D) -> dict
     g, row["grid_cpu"], row["grid_wall"] = timed(grid)
     row["grid_bytes"] = g.nbytes
     # the daemon's way: pairs 1-14 integrated during the scan (`prepare`), THINK does the rest; with
-    # the default (the batch fit on pairs 1-14 during the scan, 2 epochs over all in THINK), the
+    # the default (the batch fit on pairs 1-14 during the scan, 1 epoch over all in THINK), the
     # batch fit in THINK (occupancy.prefit_last 0), and training pair by pair (occupancy.pair_epochs 3)
     batch = replace(params, occupancy=replace(params.occupancy, prefit_last=0))
-    pairwise = replace(params, occupancy=replace(params.occupancy, pair_epochs=3, final_epochs=1))
+    pairwise = replace(params, occupancy=replace(params.occupancy, pair_epochs=3))
     for key, p in (("prefit", params), ("batch", batch), ("pairwise", pairwise)):
         m = BoticelliMethod(p, method.intrinsics)
         t_prep = time.process_time()

@@ -62,7 +62,7 @@ class OccupancyParams:
     # (`train.max_epochs`) runs once the scan holds all but `prefit_last` pairs, during the LOOK, and
     # THINK trains `final_epochs` more over the whole scan. 0 = the batch fit in THINK only.
     prefit_last: int = 1
-    final_epochs: int = 2
+    final_epochs: int = 1
     # or: `pair_epochs` after each pair's samples on all the scan's samples so far, then
     # `final_epochs` at the end (measured with 3 + 1: THINK 45 ms but some scans fit clearly worse)
     pair_epochs: int = 0
@@ -209,14 +209,15 @@ class OccupancyTrainer:
     Departure (speed): the paper trains the scan's ALN once, on all its samples after the scan (0.6-1 s
     of CPU, most of a THINK). Given the scan's pair count, the same batch fit here runs as soon as
     all but `prefit_last` (1) pairs are in, in the LOOK's worker while the head takes the last
-    pair, and `finish` (THINK) trains `final_epochs` (2) more over the whole scan, which fits the
+    pair, and `finish` (THINK) trains `final_epochs` (1) more over the whole scan, which fits the
     last pair's sector into the tree. Measured offline on 24 scans (6 arena route poses, 10
     cluttered and 8 office random poses, `evaluate`-style: render, prepare pair by pair, think,
-    `polygon_truth`) against the batch fit: THINK's share of the training 45-87 ms median per
-    world instead of 630-700 ms, reachable polygon coverage 0.603 against 0.605 mean (arena
-    0.766 / 0.766, office 0.592 / 0.579, cluttered 0.513 / 0.528; single scans move by up to 0.2
+    `polygon_truth`) against the batch fit: THINK's share of the training 24-39 ms median per
+    world instead of 540-780 ms, reachable polygon coverage 0.601 against 0.605 mean (arena
+    0.763 / 0.766, office 0.592 / 0.579, cluttered 0.511 / 0.528; single scans move by up to 0.2
     either way, as the batch fit itself does under small changes), no polygon holding an
-    obstacle either way. `prefit_last` 2 lost one scan (coverage 0.11).
+    obstacle either way. 2 final epochs: 0.603 for twice the time; `prefit_last` 2 lost one scan
+    (coverage 0.11).
 
     Without the pair count (or with `prefit_last` 0) it is the batch fit in `finish`; with
     `pair_epochs` > 0 the tree, kept from the pair before, trains that many epochs on all samples

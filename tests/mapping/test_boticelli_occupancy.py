@@ -165,7 +165,7 @@ def test_trainer_pair_by_pair_finds_the_wall_like_the_batch_fit() -> None:
 def test_trainer_with_the_pair_count_fits_before_the_last_pairs_and_refits_at_the_end() -> None:
     """`prefit_last`: the batch fit runs during the LOOK, `finish` only refits (THINK's share)."""
     parts = _sector_samples()
-    params = OccupancyParams(prefit_last=1, final_epochs=2)
+    params = OccupancyParams()  # the default: prefit_last 1, final_epochs 1
     tr = OccupancyTrainer(FRAME, params, pairs=len(parts))
     for X, y, n in parts[:-2]:
         tr.add(X, y, n)
