@@ -29,6 +29,9 @@ class BaseState:
     stalled: bool  # any wheel stalled (contact)
     bumpers: int = 0  # raw bumper bits, 0 = none pressed
     sonar: tuple[float | None, ...] = field(default_factory=tuple)  # latest range per disc [m]
+    # the discs this report measured (a Pioneer's SIP brings a few; the others in `sonar` are
+    # older, from where the robot was then); None: all of them
+    sonar_new: tuple[int, ...] | None = None
     estop: bool = False
 
 

@@ -79,7 +79,7 @@ class SonarGrid:
         self.logodds = np.zeros((n, n), np.float32)
         self.placed_from = np.full((n, n), np.inf, np.float32)  # nearest range an arc put the cell at [m]
         self.origin = np.array([-self.p.size / 2, -self.p.size / 2])
-        self._last: tuple[float, float, float] | None = None
+        self._last: dict[int, tuple[float, float, float]] = {}  # per disc: the pose of its last used range
 
     # --- the window -----------------------------------------------------------------------------
     def _follow(self, x: float, y: float) -> None:
@@ -106,23 +106,27 @@ class SonarGrid:
                     poses: Sequence[tuple[float, float, float]], robot_radius: float,
                     known: Sequence[tuple[float, float, float]] = ()) -> bool:  # fmt: skip
         """One status report: the robot pose (odometry) and the ranges [m] of discs at robot-frame
-        `poses`; `known` objects are circles (x, y, radius) whose echoes put no occupied arc.
-        Returns whether it was used (the robot moved enough since the last one)."""
-        if self._last is not None:
-            lx, ly, lh = self._last
-            turn = abs(math.remainder(heading - lh, math.tau))
-            if math.hypot(x - lx, y - ly) < self.p.min_move and turn < self.p.min_turn:
-                return False
-        self._last = (x, y, heading)
+        `poses` (None: no new range); `known` objects are circles (x, y, radius) whose echoes put
+        no occupied arc. A disc's range is used only when the robot moved or turned enough since
+        that disc's last used one. Returns whether any range was used."""
         self._follow(x, y)
         c, s = math.cos(heading), math.sin(heading)
-        for r, (sx, sy, sa) in zip(sonar, poses, strict=False):
+        used = False
+        for i, (r, (sx, sy, sa)) in enumerate(zip(sonar, poses, strict=False)):
             if r is None or r <= 0.0:
                 continue
+            last = self._last.get(i)
+            if last is not None:
+                turn = abs(math.remainder(heading - last[2], math.tau))
+                if math.hypot(x - last[0], y - last[1]) < self.p.min_move and turn < self.p.min_turn:
+                    continue
+            self._last[i] = (x, y, heading)
+            used = True
             bx, by, ba = x + c * sx - s * sy, y + s * sx + c * sy, heading + sa
             self._beam(bx, by, ba, r, occupied=not any(self._explains(k, bx, by, ba, r) for k in known))
-        self._clear_body(x, y, robot_radius)
-        return True
+        if used:
+            self._clear_body(x, y, robot_radius)
+        return used
 
     def _explains(self, obj: tuple[float, float, float], bx: float, by: float, angle: float, r: float) -> bool:
         """The known circle `obj` is in the beam with its near side at the echo's range."""

@@ -579,6 +579,7 @@ class ArcosDriver(BaseDriver):
             stalled=sip.left_stall or sip.right_stall,
             bumpers=sip.stall_bumpers & ~(p.STALL_LEFT | p.STALL_RIGHT),
             sonar=tuple(self._sonar),
+            sonar_new=tuple(disc for disc, _ in sip.sonar),
             estop=sip.estop,
         )
         self._check_motors(sip.motors_enabled, now)

@@ -146,6 +146,10 @@ async def test_handshake_config_and_limits(transport: str) -> None:
         assert r.driver.counters.connects == 1 and r.driver.sip_period == 0.1
         await until(lambda: all(v is not None for v in r.states[-1].sonar))
         assert len(r.states[-1].sonar) == 16
+        # each SIP brings 8 discs: the report names them (the others are older readings)
+        new = [st.sonar_new for st in r.states[-4:]]
+        assert all(n is not None and len(n) == 8 for n in new)
+        assert set(new[-1] or ()) | set(new[-2] or ()) == set(range(16))
 
 
 @pytest.mark.parametrize("transport", TRANSPORTS)

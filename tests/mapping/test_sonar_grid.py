@@ -134,6 +134,20 @@ def test_a_standing_robot_does_not_count_one_reading_many_times() -> None:
     assert g.logodds.max() <= SonarGridParams().l_occ + 1e-6
 
 
+def test_each_disc_counts_its_own_new_range_even_where_others_just_did() -> None:
+    # a Pioneer SIP brings half the ring: the other half's ranges at the same pose are new evidence
+    g = SonarGrid()
+    wall = [(-1.0, 0.8, 4.0, 0.8), (-1.0, -0.8, 4.0, -0.8)]
+    ranges = _readings(0.0, 0.0, 0.0, wall)
+    first = [r if i < 4 else None for i, r in enumerate(ranges)]
+    second = [r if i >= 4 else None for i, r in enumerate(ranges)]
+    assert g.add_reading(0.0, 0.0, 0.0, first, RING, 0.25)
+    assert g.add_reading(0.0, 0.0, 0.0, second, RING, 0.25)
+    assert not g.add_reading(0.0, 0.0, 0.0, ranges, RING, 0.25)  # all of them again: nothing new
+    rows = (np.arange(g.logodds.shape[0]) + 0.5) * g.p.resolution + g.origin[1]
+    assert g.logodds[np.abs(rows - 0.8) < 0.05].max() > 0 and g.logodds[np.abs(rows + 0.8) < 0.05].max() > 0
+
+
 def test_evidence_fades_so_drifted_walls_do_not_stay() -> None:
     g = SonarGrid()
     wall = [(-1.0, 0.8, 4.0, 0.8)]

@@ -59,6 +59,22 @@ def test_a_plain_wall_passed_by_the_side_discs_becomes_obstacle_points_where_it_
     assert len(pts) == 0
 
 
+def test_only_the_ranges_a_report_measured_go_into_the_grid_at_its_pose() -> None:
+    # a Pioneer SIP brings a few discs; the rest of the ring is older, measured where the robot
+    # was then: added again at each report's pose, every echo was smeared along the path
+    poses = params_for("p2dx").sonar_poses()
+    base = ReportingBase(poses)
+    cycle = Cycle(load_config(None), FakeClock(), Devices(base), None, None, [], None,  # type: ignore[arg-type]
+                  lambda *a: None)  # fmt: skip
+    ring = tuple([1.0] * 16)
+    base.report(BaseState(0.0, 0.0, 0.0, 0.0, 0.2, 0.0, 13.0, True, False, sonar=ring, sonar_new=(0, 1, 2)))
+    assert [r is not None for r in cycle._sonar_reports[-1][3]] == [i < 3 for i in range(16)]
+    base.report(BaseState(0.1, 0.5, 0.0, 0.0, 0.2, 0.0, 13.0, True, False, sonar=ring, sonar_new=()))
+    assert len(cycle._sonar_reports) == 1  # nothing new: nothing to add
+    base.report(BaseState(0.2, 1.0, 0.0, 0.0, 0.2, 0.0, 13.0, True, False, sonar=ring))  # unknown: all of them
+    assert all(r is not None for r in cycle._sonar_reports[-1][3])
+
+
 def test_a_base_without_sonar_gives_no_points() -> None:
     base = ReportingBase([])
     cycle = Cycle(load_config(None), FakeClock(), Devices(base), None, None, [], None,  # type: ignore[arg-type]
