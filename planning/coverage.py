@@ -26,6 +26,7 @@ waypoint on the way round the walls to the nearest of those.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -71,6 +72,7 @@ class FloorCoverage:
         self.seen = np.zeros((0, 0), bool)  # (rows = y, cols = x)
         self.walls = np.zeros((0, 0), bool)  # cells the sonar found occupied, same raster
         self._wall_looks = np.zeros((0, 0), np.uint8)  # LOOKs in a row that found each cell occupied
+        self.tries = np.zeros((0, 0), np.uint8)  # LOOKs that saw each cell from within `add_look`'s near
         self.waypoint: F64 | None = None  # the last `targets` waypoint [m], kept while it is on the way
 
     def _ensure(self, lo: F64, hi: F64) -> None:
@@ -84,13 +86,13 @@ class FloorCoverage:
         new_lo = np.floor((np.minimum(lo, cur_lo if rows else lo) - margin) / res) * res
         new_hi = np.maximum(hi, cur_hi if rows else hi) + margin
         shape = np.ceil((new_hi - new_lo) / res).astype(int)
-        grown = np.zeros((3, int(shape[1]), int(shape[0])), np.uint8)
+        grown = np.zeros((4, int(shape[1]), int(shape[0])), np.uint8)
         if rows:
             c0, r0 = np.round((cur_lo - new_lo) / res).astype(int)
-            for i, a in enumerate((self.seen, self.walls, self._wall_looks)):
+            for i, a in enumerate((self.seen, self.walls, self._wall_looks, self.tries)):
                 grown[i, r0 : r0 + rows, c0 : c0 + cols] = a
         self.origin, self.seen, self.walls = new_lo, grown[0].astype(bool), grown[1].astype(bool)
-        self._wall_looks = grown[2]
+        self._wall_looks, self.tries = grown[2], grown[3]
 
     def _index(self, pts: F64) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.bool_]]:
         """(rows, cols) of points (N, 2) [m], and whether each lies inside the raster."""
@@ -132,9 +134,36 @@ class FloorCoverage:
         pts = self._centres(*np.nonzero(self.walls))
         return pts[np.hypot(pts[:, 0] - x, pts[:, 1] - y) <= within]
 
+    def add_look(self, views: Sequence[tuple[CameraPose, Intrinsics]], obstacles: F64, near: float) -> int:
+        """`add_view` for each frame of a LOOK; the cells any of them saw from within `near` [m]
+        count one more try (`tried`). Returns how many cells were new."""
+        new, tried = 0, []
+        for pose, intr in views:
+            n, rr, cc, d = self._view(pose, intr, obstacles)
+            new += n
+            tried.append(np.ravel_multi_index((rr[d <= near], cc[d <= near]), self.tries.shape))
+        if tried:
+            cells = np.unique(np.concatenate(tried))
+            flat = self.tries.reshape(-1)
+            flat[cells] = np.minimum(flat[cells].astype(int) + 1, 255)
+        return new
+
+    def tried(self, pts: F64) -> NDArray[np.intp]:
+        """How many LOOKs saw the cell of each point (N, 2) from near (0 outside the raster)."""
+        rows, cols, inside = self._index(pts)
+        out = np.zeros(len(rows), np.intp)
+        out[inside] = self.tries[rows[inside], cols[inside]]
+        return out
+
     def add_view(self, pose: CameraPose, intrinsics: Intrinsics, obstacles: F64) -> int:
         """Mark the floor this frame sees (hidden behind `obstacles` and the walls); returns how
         many cells were new."""
+        return self._view(pose, intrinsics, obstacles)[0]
+
+    def _view(
+        self, pose: CameraPose, intrinsics: Intrinsics, obstacles: F64
+    ) -> tuple[int, NDArray[np.intp], NDArray[np.intp], F64]:
+        """`add_view`: the new cells, and the seen cells' rows, columns and distances [m] from the camera."""
         p, res = self.params, self.params.resolution
         cam = np.asarray(pose.position, np.float64)
         lo, hi = cam[:2] - p.max_range, cam[:2] + p.max_range
@@ -153,12 +182,12 @@ class FloorCoverage:
         ok &= (u >= 0) & (u <= intrinsics.width - 1) & (v >= 0) & (v <= intrinsics.height - 1)
         ok &= d < occluding_range(cam[:2], obstacles, np.arctan2(pts[:, 1] - cam[1], pts[:, 0] - cam[0]), p)
         rr, cc = np.meshgrid(rows, cols, indexing="ij")
-        rr, cc = rr.ravel()[ok], cc.ravel()[ok]
+        rr, cc, d = rr.ravel()[ok], cc.ravel()[ok], d[ok]
         inside = (rr >= 0) & (rr < self.seen.shape[0]) & (cc >= 0) & (cc < self.seen.shape[1])
-        rr, cc = rr[inside], cc[inside]
+        rr, cc, d = rr[inside], cc[inside], d[inside]
         new = int(np.count_nonzero(~self.seen[rr, cc]))
         self.seen[rr, cc] = True
-        return new
+        return new, rr, cc, d
 
     def frontier(self, obstacles: F64, clearance: float) -> F64:
         """Exploration points (K, 2) [m]: thinned frontier cells at least `clearance` from

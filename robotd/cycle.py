@@ -62,8 +62,12 @@ CONTACT_GAP = 0.02  # [m] a contact barrier this far beyond the body's front
 NO_WAY_EXPLORE = 2  # auto-mode cycles without a way to the goal before exploring for one
 WALL_CLEARANCE = 0.8  # of the radius: the ways round the sonar's walls keep this from them (cells, drift)
 POLYGONS_KEPT = 200  # navigation polygons that mark where exploration points are old news
-FRONTIER_GIVE_UP = 3  # LOOKs taken within FRONTIER_REACH of a frontier point before it is given up
-FRONTIER_REACH = 0.6  # [m] (it lies behind something the robot cannot pass or see past)
+# a frontier point is given up once this many LOOKs saw it from within FRONTIER_NEAR and the floor
+# beyond stayed unseen (it lies behind something the robot cannot pass or see past). Counting
+# LOOKs taken within 0.6 m of it instead gave up the floor behind a forward camera's start: it
+# stood beside that frontier, looking away (corridor, edges: explore ended at 0.60-0.68).
+FRONTIER_GIVE_UP = 3
+FRONTIER_NEAR = 2.0  # [m] of the camera (coverage max_range 3 m: the floor beyond is in range)
 GOAL_POST_RADIUS = 0.5 * math.sqrt(2) * GoalParams().width  # [m] the goal post's footprint, a circle round its square
 GOAL_SNAP = 1.0  # [m] a goal post sighted this near a commanded goal is that goal ...
 # ... plus this share of the path driven since the command: the commanded point carries the odometry
@@ -134,7 +138,6 @@ class Cycle:
         self.polygons: deque[np.ndarray] = deque(maxlen=POLYGONS_KEPT)  # navigation polygons so far (odometry)
         self.coverage = FloorCoverage()  # the floor the camera has seen: frontier = exploration points
         self.frontier = np.zeros((0, 2))
-        self.looked_from = np.zeros((0, 2))  # robot positions of the LOOKs so far
         self.barriers: list[tuple[int, np.ndarray]] = []  # (cycle, points) of blocked moves
         self.sonar_grid = SonarGrid()
         self.sonar_points = np.zeros((0, 2))  # obstacles of the sonar grid at the last THINK
@@ -278,20 +281,20 @@ class Cycle:
         x, y = look.pose.x, look.pose.y
         self.coverage.add_walls(self.sonar_grid.occupied_points(x, y, SONAR_OBSTACLE_RANGE),
                                 self.sonar_grid.free_points(x, y, SONAR_OBSTACLE_RANGE))  # fmt: skip
-        for v in look.views:
-            self.coverage.add_view(v.camera_pose(), v.intrinsics, obstacles)
-        here = np.array([[look.pose.x, look.pose.y]])
-        self.looked_from = np.vstack([self.looked_from, here])
+        self.coverage.add_look([(v.camera_pose(), v.intrinsics) for v in look.views], obstacles, FRONTIER_NEAR)
         pts = self.coverage.frontier(obstacles, self.cfg.robot.radius)
-        if len(pts):
-            d = np.hypot(pts[:, None, 0] - self.looked_from[None, :, 0], pts[:, None, 1] - self.looked_from[None, :, 1])
-            pts = pts[np.count_nonzero(d <= FRONTIER_REACH, axis=1) < FRONTIER_GIVE_UP]
-        self.frontier = pts
+        self.frontier = pts[self.coverage.tried(pts) < FRONTIER_GIVE_UP]
 
     def _on_base_report(self, st: Any) -> None:
         """Loop thread, every status report: keep the pose and ranges for the sonar grid (cheap)."""
         if st.sonar:
-            self._sonar_reports.append((st.x, st.y, st.heading, tuple(st.sonar)))
+            # only the ranges measured for this report belong to its pose: the older ones, added
+            # again at every report, smeared each echo along the robot's path (office, edges: the
+            # door approach closed by arcs 0.3 m off the box corner beside it)
+            fresh = st.sonar if st.sonar_new is None else tuple(
+                r if i in st.sonar_new else None for i, r in enumerate(st.sonar))  # fmt: skip
+            if any(r is not None for r in fresh):
+                self._sonar_reports.append((st.x, st.y, st.heading, fresh))
 
     def _sonar_obstacles(self) -> np.ndarray:
         """Worker thread: the reports since the last THINK into the sonar grid, and its obstacles.

@@ -99,6 +99,21 @@ def test_the_frontier_beyond_a_door_gives_a_waypoint_in_the_doorway() -> None:
     assert math.dist(pts[-1], (2.0, 3.0)) < 0.7, pts[-1]
 
 
+def test_a_look_tries_the_floor_it_sees_from_near_once_however_many_frames_saw_it() -> None:
+    # a frontier point is given up after a few tries: LOOKs that saw it from near and still left
+    # the floor beyond unseen; standing beside it, looking away, is no try
+    cov = FloorCoverage(CoverageParams(max_range=3.0))
+    frames = [(camera_pose(0.0, 0.0, a, MOUNT), INTR) for a in (0.0, 0.05)]  # two frames, one LOOK
+    assert cov.add_look(frames, NONE, near=2.0) > 0
+    near, far = np.array([[1.8, 0.0]]), np.array([[2.8, 0.0]])
+    assert seen_at(cov, 1.8, 0.0) and seen_at(cov, 2.8, 0.0)
+    assert cov.tried(near)[0] == 1 and cov.tried(far)[0] == 0  # seen from 2.8 m: not near enough to try
+    cov.add_look([(camera_pose(1.5, 0.0, math.pi, MOUNT), INTR)], NONE, near=2.0)  # beside it, looking away
+    assert cov.tried(near)[0] == 1
+    cov.add_look([(camera_pose(0.2, 0.0, 0.0, MOUNT), INTR)], NONE, near=2.0)
+    assert cov.tried(near)[0] == 2 and cov.tried(np.array([[40.0, 0.0]]))[0] == 0  # outside the raster: none
+
+
 def test_the_waypoint_stays_until_the_robot_is_at_it_or_loses_sight_of_it() -> None:
     # two doors as far from the robot: found afresh each cycle, a step toward one door's waypoint
     # can make the other door nearer, and the robot went to and fro between two poses
