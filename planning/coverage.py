@@ -155,6 +155,11 @@ class FloorCoverage:
         out[inside] = self.tries[rows[inside], cols[inside]]
         return out
 
+    def give_up(self, pts: F64) -> None:
+        """The cells of these points (N, 2) count as tried to the end."""
+        rows, cols, inside = self._index(pts)
+        self.tries[rows[inside], cols[inside]] = 255
+
     def add_view(self, pose: CameraPose, intrinsics: Intrinsics, obstacles: F64) -> int:
         """Mark the floor this frame sees (hidden behind `obstacles` and the walls); returns how
         many cells were new."""

@@ -68,6 +68,7 @@ POLYGONS_KEPT = 200  # navigation polygons that mark where exploration points ar
 # stood beside that frontier, looking away (corridor, edges: explore ended at 0.60-0.68).
 FRONTIER_GIVE_UP = 3
 FRONTIER_NEAR = 2.0  # [m] of the camera (coverage max_range 3 m: the floor beyond is in range)
+FRONTIER_REACH = 0.6  # [m] a plan that stays where the robot is gives up the frontier points this near
 GOAL_POST_RADIUS = 0.5 * math.sqrt(2) * GoalParams().width  # [m] the goal post's footprint, a circle round its square
 GOAL_SNAP = 1.0  # [m] a goal post sighted this near a commanded goal is that goal ...
 # ... plus this share of the path driven since the command: the commanded point carries the odometry
@@ -262,6 +263,11 @@ class Cycle:
                         plan = dataclasses.replace(alt, reason=f"no way to the goal ({plan.reason}): exploring")
             elif plan.target is not None:
                 self._no_way = 0
+            if mode == "explore" and plan.target is None and plan.reason.startswith("staying is best"):
+                # the value leads nowhere but here: the frontier points at the robot are no way on
+                # (a forward camera standing on one never sees past it: corridor, edges, 100 cycles still)
+                here = np.array([look.pose.x, look.pose.y])
+                self.coverage.give_up(self.frontier[np.hypot(*(self.frontier - here).T) <= FRONTIER_REACH])
             timings["plan"] = time.perf_counter() - t0
         return updates, plan, timings
 
