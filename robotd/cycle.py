@@ -295,8 +295,8 @@ class Cycle:
         """Loop thread, every status report: keep the pose and ranges for the sonar grid (cheap)."""
         if st.sonar:
             # only the ranges measured for this report belong to its pose: the older ones, added
-            # again at every report, smeared each echo along the robot's path (office, edges: the
-            # door approach closed by arcs 0.3 m off the box corner beside it)
+            # again at every report, smeared each echo along the robot's path (a real P2 brings 2-3
+            # of its 16 discs a SIP: each range went in ~6 times, at 6 poses)
             fresh = st.sonar if st.sonar_new is None else tuple(
                 r if i in st.sonar_new else None for i, r in enumerate(st.sonar))  # fmt: skip
             if any(r is not None for r in fresh):
