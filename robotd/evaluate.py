@@ -116,6 +116,9 @@ class Recording:
     robot_radius: float = 0.26
     records: list[CycleRecord] = field(default_factory=list)
     t0: float = 0.0
+    # the daemon's events (links, vetoes, stale or blocked moves, modes): what explains a leg that
+    # did not end where the route asked
+    events: list[dict[str, Any]] = field(default_factory=list)
 
 
 def grid_to_world(grid: OccupancyGrid, fr: Frame2D) -> OccupancyGrid:
@@ -201,7 +204,7 @@ def build_result(method: str, world: Any, seed: int, rec: Recording, out: Path) 
     result: dict[str, Any] = {
         "version": 1, "method": method, "world": world.name, "seed": seed, "frames": len(rec.records),
         "poses": poses, "features": features, "grid": grid_ref, "depth_points": depth, "navpolys": navpolys,
-        "metrics": {},
+        "metrics": {}, "events": [{**e, "t": round(e["t"] - rec.t0, 3)} for e in rec.events],
     }  # fmt: skip
     from robotd.evalmetrics import metrics_for
 
@@ -211,7 +214,7 @@ def build_result(method: str, world: Any, seed: int, rec: Recording, out: Path) 
 
 def _jsonable(v: Any) -> bool:
     return isinstance(v, int | float | str | bool) or (
-        isinstance(v, list) and all(isinstance(x, int | float) for x in v)
+        isinstance(v, list | tuple) and all(isinstance(x, int | float) for x in v)
     )
 
 
@@ -252,6 +255,14 @@ async def run_eval(method: str, world_path: Path, config: str | None, route_path
         d.cycle.on_record = rec.records.append
 
     daemon.on_ready = on_ready
+    publish = daemon.event
+
+    def event(kind: str, data: dict[str, Any] | None = None, level: str = "info") -> None:
+        t = round(daemon.clock.now(), 3)
+        rec.events.append({"t": t, "kind": kind, **{k: v for k, v in (data or {}).items() if _jsonable(v)}})
+        publish(kind, data, level)
+
+    daemon.event = event  # type: ignore[method-assign]
     task = asyncio.create_task(daemon.run())
     try:
         while daemon.cycle is None or not daemon.cycle.route_done.is_set():

@@ -81,7 +81,7 @@ def test_arena_accuracy_through_robotd_eval(halves: dict[int, dict[str, Any]], h
     # elsewhere); the true pose drifts from it with the odometry error
     stale = [i for i, (want, got) in enumerate(zip(part, result["poses"], strict=True))
              if math.hypot(got["x_odo"] - want["x"], got["y_odo"] - want["y"]) > 0.1]  # fmt: skip
-    assert len(stale) <= 1, stale
+    assert len(stale) <= 1, (stale, result["poses"], result["events"][-40:])
     assert m["depth_points_1_3m"] > 1000
     assert m["depth_median_rel_error"] <= 0.05
     # the gate is "never"; a CI run (of 4 this session) had 1 of 10 (the daemon's timing moves

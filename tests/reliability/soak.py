@@ -21,6 +21,7 @@ import argparse
 import asyncio
 import collections
 import gc
+import math
 import random
 import tempfile
 import time
@@ -81,6 +82,7 @@ class SoakResult:
     distance_m: float = 0.0
     link_losses: int = 0
     errors: list[str] = field(default_factory=list)
+    fault: str = ""  # the fault of the current round (what a collision message names)
 
     @property
     def faults(self) -> int:
@@ -140,7 +142,10 @@ async def watch(r: Live, res: SoakResult, stop: asyncio.Event, task: asyncio.Tas
     while not stop.is_set():
         await asyncio.sleep(0.25)
         if r.body.collisions and not res.errors:
-            res.errors.append(f"collision at ({r.body.x:.2f}, {r.body.y:.2f})")
+            b, ctl = r.body, r.daemon.control
+            res.errors.append(f"collision at ({b.x:.2f}, {b.y:.2f}) heading {math.degrees(b.heading):.0f} deg, "
+                              f"v {b.v:.2f} m/s (commanded {b.v_cmd:.2f}), round of {res.fault}, "
+                              f"veto {ctl.state.veto if ctl else None!r}")  # fmt: skip
         with r.lock:
             n = len(r.status)
             del r.status[:-5]  # keep memory flat: the soak would otherwise hold every status
@@ -176,7 +181,8 @@ async def soak(minutes: float, time_scale: float, seed: int = 0, tmp: Path | Non
                     res.rss_start_mb = rss_mb()
                 device, fault, value, lo, hi = rng.choice(FAULTS)
                 duration = rng.uniform(lo, hi)
-                res.injected[f"{device}.{fault}"] += 1
+                res.fault = f"{device}.{fault}"
+                res.injected[res.fault] += 1
                 r.sim.inject(device, fault, value, duration)  # type: ignore[arg-type]
                 await r.hold(duration + 0.2)
                 try:

@@ -88,6 +88,9 @@ def test_eval_writes_the_specified_result(tmp_path: Path) -> None:
         assert len(f["cov"]) == 2 and len(f["cov"][0]) == 2
     assert isinstance(res["depth_points"], list) and isinstance(res["navpolys"], list)
     assert isinstance(res["metrics"], dict) and "edges_seen" in res["metrics"]
+    # the daemon's events are kept (what explains a leg that went stale): the route put it in auto
+    assert any(e["kind"] == "mode" and e.get("to") == "auto" for e in res["events"]), res["events"]
+    assert all(isinstance(e["t"], float) for e in res["events"])
     if res["grid"]:
         meta = yaml.safe_load((out / res["grid"]["yaml"]).read_text())
         assert set(meta) >= {"image", "resolution", "origin", "occupied_thresh", "free_thresh", "negate"}
