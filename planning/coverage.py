@@ -21,6 +21,12 @@ cleared where its beams later pass; a union of every arc ever occupied smeared 1
 the boxes, and walls across open floor hid it from the camera); they hide the floor
 from later frames, and `targets` weakens the pull of the frontier points behind them and adds a
 waypoint on the way round the walls to the nearest of those.
+
+A camera sees the floor only in a band in front of it (`floor_band`: a level camera at 0.5 m
+nothing nearer than 1.2 m), so a robot standing on a frontier point does not see past it: the
+floor just beyond stays in its blind zone (corridor, edge camera: explore ended with the floor
+behind the start unseen, at 0.60). `viewpoints` puts each frontier point's attractor back from
+it on the seen side, a third of the way into that band, with the heading that faces it.
 """
 
 from __future__ import annotations
@@ -51,6 +57,7 @@ class CoverageParams:
     gain_ref: float = 0.5  # ... over this is its weight (the rim of an open unseen area has about half) ...
     gain_floor: float = 0.1  # ... but at least this
     waypoint_reach: float = 0.5  # [m] `targets` keeps its waypoint until the robot is this near it
+    normal_radius: float = 0.8  # [m] `viewpoints`: the seen side of a frontier point, over this disc
 
     def __post_init__(self) -> None:
         if not (self.resolution > 0 and self.max_range > 0 and self.bearing_bin > 0 and self.spacing > 0):
@@ -59,8 +66,8 @@ class CoverageParams:
             raise ValueError("coverage: behind_weight and gain_floor must be in (0, 1]")
         if self.wall_looks < 1:
             raise ValueError("coverage: wall_looks must be >= 1")
-        if not (self.gain_radius > 0 and self.gain_ref > 0 and self.waypoint_reach > 0):
-            raise ValueError("coverage: gain_radius, gain_ref and waypoint_reach must be > 0")
+        if not (self.gain_radius > 0 and self.gain_ref > 0 and self.waypoint_reach > 0 and self.normal_radius > 0):
+            raise ValueError("coverage: gain_radius, gain_ref, waypoint_reach and normal_radius must be > 0")
 
 
 class FloorCoverage:
@@ -335,9 +342,69 @@ class FloorCoverage:
             way.append((r, c))
         return np.array(way, np.intp)
 
+    def viewpoints(self, pts: F64, standoff: float, obstacles: F64, clearance: float) -> tuple[F64, F64]:
+        """Where to look at each frontier point (K, 2) from, and the heading that faces it [rad].
+
+        The viewpoint lies `standoff` [m] back from the point on its seen side (the mean direction
+        of the seen cells round it), or 3/4 or 1/2 of that when the farther one is not seen floor
+        `clearance` from every obstacle and wall with a clear line to the point; failing all, the
+        point itself, facing its unseen side. Heading NaN where no side is seen more than another."""
+        p, res = self.params, self.params.resolution
+        pts = np.asarray(pts, np.float64).reshape(-1, 2)
+        out, heading = pts.copy(), np.full(len(pts), np.nan)
+        if not len(pts) or not self.seen.size:
+            return out, heading
+        k = round(p.normal_radius / res)
+        off = np.arange(-k, k + 1) * res
+        ox, oy = np.meshgrid(off, off)  # (rows = y, cols = x)
+        disc = (ox**2 + oy**2 <= (k * res) ** 2).astype(np.float64)
+        seen = np.pad(self.seen, k).astype(np.float64)
+        unseen = np.pad(~self.seen & ~self.walls, k).astype(np.float64)
+        walls = self._centres(*np.nonzero(self.walls))
+        block = np.vstack([np.asarray(obstacles, np.float64).reshape(-1, 2), walls])
+        free = self._free(clearance)
+        rows, cols, inside = self._index(pts)
+        for i in np.flatnonzero(inside):
+            r, c = int(rows[i]) + k, int(cols[i]) + k
+            w = (seen[r - k : r + k + 1, c - k : c + k + 1] - unseen[r - k : r + k + 1, c - k : c + k + 1]) * disc
+            n = np.array([(w * ox).sum(), (w * oy).sum()])
+            norm = float(np.hypot(*n))
+            if norm < 1e-9:
+                continue
+            n /= norm
+            heading[i] = math.atan2(-n[1], -n[0])
+            for d in (standoff, 0.75 * standoff, 0.5 * standoff):
+                q = pts[i] + d * n
+                qr, qc, qin = self._index(q[None, :])
+                if not (qin[0] and self.seen[qr[0], qc[0]]):
+                    continue
+                if len(block) and _min_distance(q[None, :], block)[0] < clearance:
+                    continue
+                if self._in_sight(free, q, pts[i][None, :])[0]:
+                    out[i] = q
+                    break
+        return out, heading
+
     def seen_area(self) -> float:
         """[m^2]"""
         return float(np.count_nonzero(self.seen)) * self.params.resolution**2
+
+
+def floor_band(pose: CameraPose, intrinsics: Intrinsics, max_range: float) -> tuple[float, float]:
+    """[m] the nearest and farthest floor (z = 0) the frame's centre column sees, measured on
+    the floor from below the camera; the far end is at most `max_range` (also for a ray at or
+    above the horizon). (0, 0) if the column sees no floor."""
+    v = np.linspace(0.0, intrinsics.height - 1, 49)
+    rays = np.column_stack([np.zeros_like(v), (v - intrinsics.cy) / intrinsics.fy, np.ones_like(v)])
+    world = rays @ np.asarray(pose.rotation, np.float64).T
+    z = float(pose.position[2])
+    down = world[:, 2] < -1e-9
+    if z <= 0 or not down.any():
+        return 0.0, 0.0
+    t = -z / world[down, 2]
+    d = t * np.hypot(world[down, 0], world[down, 1])
+    far = max_range if not down.all() else min(float(d.max()), max_range)
+    return min(float(d.min()), far), far
 
 
 def occluding_range(cam: F64, obstacles: F64, bearings: F64, p: CoverageParams) -> F64:

@@ -94,6 +94,7 @@ class _Scene:
     limits: HardLimits
     views: list[ViewTarget]
     explore: bool
+    facing: F64  # the heading at each of the first attractors (the exploration points), NaN = any
 
 
 class BoticelliPlanner:
@@ -136,9 +137,11 @@ class BoticelliPlanner:
             expl = np.asarray(inp.exploration_points, np.float64).reshape(-1, 2)
             w_in = inp.exploration_weights
             weights = np.ones(len(expl)) if w_in is None else np.asarray(w_in, np.float64).reshape(-1)
+            h_in = inp.exploration_headings
+            headings = np.full(len(expl), np.nan) if h_in is None else np.asarray(h_in, np.float64).reshape(-1)
             if len(expl):
                 ok = ~limits.blocked(expl, use_polygon=False)
-                expl, weights = expl[ok], weights[ok]
+                expl, weights, headings = expl[ok], weights[ok], headings[ok]
             if p.use_viewpoints and inp.features:
                 views = viewpoints(inp.features, (inp.pose.x, inp.pose.y), p.viewpoints, self._visited)
                 views = [v for v in views if not limits.blocked(np.array([[v.x, v.y]]), use_polygon=False)[0]]
@@ -147,12 +150,14 @@ class BoticelliPlanner:
                 weights = np.concatenate([weights, [v.weight for v in views]])
             weights = self._committed(expl, weights, (inp.pose.x, inp.pose.y))
             rewards = RewardField(rp, cone_pts, expl, weights, None)
+            facing = headings
         else:
             gxy = np.asarray(inp.goal, np.float64)
             if len(cone_pts):
                 cone_pts = cone_pts[np.hypot(*(cone_pts - gxy).T) > p.goal_post_radius]
             rewards = RewardField(rp, cone_pts, np.zeros((0, 2)), None, inp.goal)
-        return _Scene(rewards, limits, views, explore)
+            facing = np.zeros(0)
+        return _Scene(rewards, limits, views, explore, facing)
 
     def _committed(self, attractors: F64, weights: F64, here: tuple[float, float]) -> F64:
         """The weights with the pursued attractor's raised, while it lasts and is not reached."""
@@ -311,6 +316,14 @@ class BoticelliPlanner:
             if math.hypot(v.x - target[0], v.y - target[1]) < p.viewpoints.reach:
                 heading = v.heading
                 break
+        if heading is None and np.isfinite(scene.facing).any():
+            # a frontier viewpoint the move ends at: face the frontier point there
+            att = scene.rewards.attractors[: len(scene.facing)]
+            d = np.hypot(att[:, 0] - target[0], att[:, 1] - target[1])
+            d[~np.isfinite(scene.facing)] = np.inf
+            k = int(np.argmin(d))
+            if d[k] < p.viewpoints.reach:
+                heading = float(scene.facing[k])
         reason = "exploring" if scene.explore else "toward the goal"
         if scene.explore and inp.mode == "auto":
             reason = "looking for the goal"

@@ -19,6 +19,8 @@ class PlanInput:
     obstacle_points: NDArray[np.float64]  # (K, 2) accumulated across cycles [m]
     exploration_points: NDArray[np.float64]  # (M, 2) accumulated, still unexplored [m]
     exploration_weights: NDArray[np.float64] | None = None  # (M,) their cones' weights (0..1], None = 1
+    # (M,) the heading to face at each exploration point [rad] (a frontier viewpoint), NaN = any; None = all any
+    exploration_headings: NDArray[np.float64] | None = None
     navpoly: NavPolygon | None = None  # the latest navigable area, if a method gives one
     grid: OccupancyGrid | None = None  # the latest (fused) occupancy grid, if any
     features: tuple[Feature, ...] = ()

@@ -39,7 +39,7 @@ from mapping.types import (
     PreparingMethod,
     View,
 )
-from planning.coverage import FloorCoverage
+from planning.coverage import FloorCoverage, floor_band
 from planning.rewards import occupied_points, thin_points
 from planning.types import Plan, PlanInput, Planner
 from robotd import payloads
@@ -139,6 +139,8 @@ class Cycle:
         self.polygons: deque[np.ndarray] = deque(maxlen=POLYGONS_KEPT)  # navigation polygons so far (odometry)
         self.coverage = FloorCoverage()  # the floor the camera has seen: frontier = exploration points
         self.frontier = np.zeros((0, 2))
+        # where to look at each frontier point from and the heading that faces it (NaN: none)
+        self.frontier_views, self.frontier_headings = np.zeros((0, 2)), np.zeros(0)
         self.barriers: list[tuple[int, np.ndarray]] = []  # (cycle, points) of blocked moves
         self.sonar_grid = SonarGrid()
         self.sonar_points = np.zeros((0, 2))  # obstacles of the sonar grid at the last THINK
@@ -290,6 +292,12 @@ class Cycle:
         self.coverage.add_look([(v.camera_pose(), v.intrinsics) for v in look.views], obstacles, FRONTIER_NEAR)
         pts = self.coverage.frontier(obstacles, self.cfg.robot.radius)
         self.frontier = pts[self.coverage.tried(pts) < FRONTIER_GIVE_UP]
+        self.frontier_views, self.frontier_headings = self.frontier, np.full(len(self.frontier), np.nan)
+        standoff = _standoff(look, self.coverage.params.max_range)
+        if standoff > 0:
+            self.frontier_views, self.frontier_headings = self.coverage.viewpoints(
+                self.frontier, standoff, obstacles, WALL_CLEARANCE * self.cfg.robot.radius
+            )
 
     def _on_base_report(self, st: Any) -> None:
         """Loop thread, every status report: keep the pose and ranges for the sonar grid (cheap)."""
@@ -490,16 +498,18 @@ class Cycle:
         nav = next((u.navpoly for u in updates.values() if u.navpoly is not None), None)
         grid = _occupancy_grid(updates)
         feats = tuple(f for u in updates.values() for f in u.features)
-        attract = np.vstack([self.exploration, self.frontier])
+        attract = np.vstack([self.exploration, self.frontier_views])
+        headings = np.concatenate([np.full(len(self.exploration), np.nan), self.frontier_headings])
         # a frontier point pulls by how much unseen floor lies round it (a speck behind a box, little)
         weights = np.concatenate([np.ones(len(self.exploration)), self.coverage.gain(self.frontier)])
         region = np.array(self.cfg.planning.explore_region, dtype=np.float64).reshape(-1, 2)
         if len(region) and len(attract):
             inside = inside_polygon(attract, region)
-            attract, weights = attract[inside], weights[inside]
+            attract, weights, headings = attract[inside], weights[inside], headings[inside]
         # the walls the sonar found: a weaker pull through them, and a waypoint round them
         attract, weights = self.coverage.targets(attract, (pose.x, pose.y), WALL_CLEARANCE * self.cfg.robot.radius,
                                                  weights)  # fmt: skip
+        headings = np.concatenate([headings, np.full(len(attract) - len(headings), np.nan)])
         return PlanInput(
             pose=pose,
             mode="auto" if mode == "auto" else "explore",
@@ -507,6 +517,7 @@ class Cycle:
             obstacle_points=self._obstacles_now(),
             exploration_points=attract,
             exploration_weights=weights,
+            exploration_headings=headings,
             navpoly=nav,
             grid=grid,
             features=feats,
@@ -736,6 +747,22 @@ def plan_payload(plan: Plan, goal: tuple[float, float] | None) -> dict[str, Any]
         "path": np.round(plan.path, 3).tolist(),
         "info": {k: v for k, v in plan.info.items() if isinstance(v, int | float | str | bool)},
     }
+
+
+def _standoff(look: Look, max_range: float) -> float:
+    """[m] how far back from a frontier point a camera that looks one way stands to see past it: a
+    third into the floor band its frame sees (level edge camera 1.8 m, the focus camera 0.6 m);
+    0 for a LOOK whose frames look round (a PTU scan sees round the robot wherever it stands)."""
+    if not look.views:
+        return 0.0
+    axes = np.array([v.camera_pose().rotation[:, 2] for v in look.views])
+    yaw = np.arctan2(axes[:, 1], axes[:, 0])
+    spread = np.abs(np.angle(np.exp(1j * (yaw - yaw[0]))))
+    if spread.max() > math.radians(10):
+        return 0.0
+    v = look.views[0]
+    near, far = floor_band(v.camera_pose(), v.intrinsics, max_range)
+    return near + (far - near) / 3
 
 
 def _occupancy_grid(updates: dict[str, MapUpdate]) -> OccupancyGrid | None:

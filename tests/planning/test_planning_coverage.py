@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from mapping.camera import CameraMount, Intrinsics, camera_pose
-from planning.coverage import CoverageParams, FloorCoverage
+from planning.coverage import CoverageParams, FloorCoverage, floor_band
 
 INTR = Intrinsics.from_fov(320, 240, math.radians(60))
 MOUNT = CameraMount(0.0, 0.0, 0.5)  # level camera 0.5 m up: the floor shows from ~1.5 m on
@@ -166,3 +166,36 @@ def test_a_frontier_point_pulls_by_the_unseen_floor_round_it() -> None:
     assert w[2] == 0.1  # nothing unseen near: the floor weight
     cov.walls[gx > 3.0] = True  # unless what lies beyond is wall
     assert cov.gain(np.array([[2.95, 0.0]]))[0] < 0.2
+
+
+def test_the_floor_band_of_a_level_and_of_a_tilted_camera() -> None:
+    # level at 0.5 m, 45 deg vertical field (240 / 320 of 60 deg wide): floor from 0.5 / tan(22.5 deg)
+    near, far = floor_band(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, 3.0)
+    vfov = 2 * math.atan(120 / INTR.fy)
+    assert math.isclose(near, 0.5 / math.tan(vfov / 2), rel_tol=0.02) and far == 3.0
+    # the focus paper's camera: 1.09 m up, 58 deg down, 37 deg tall: 0.26 to 1.3 m ahead
+    focus = Intrinsics.from_fov(640, 480, math.radians(48), math.radians(37))
+    near, far = floor_band(camera_pose(0.0, 0.0, 0.0, CameraMount(0.0, 0.0, 1.09, tilt0=math.radians(-58))), focus, 3.0)
+    assert abs(near - 0.26) < 0.02 and abs(far - 1.31) < 0.03
+    up = camera_pose(0.0, 0.0, 0.0, CameraMount(0.0, 0.0, 0.5, tilt0=math.radians(40)))
+    assert floor_band(up, INTR, 3.0) == (0.0, 0.0)  # sees no floor
+
+
+def test_a_frontier_viewpoint_stands_back_on_the_seen_side_facing_the_point() -> None:
+    cov = FloorCoverage(CoverageParams(max_range=3.0))
+    # the robot at the origin looked east: the floor 1.5-3 m east is seen, the rest is not
+    cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)
+    far_rim = np.array([[2.95, 0.0]])  # the far edge of the seen wedge, unseen beyond it to the east
+    vp, heading = cov.viewpoints(far_rim, 1.0, NONE, 0.3)
+    assert np.allclose(vp, [[1.95, 0.0]], atol=0.15)  # 1 m back, west, on seen floor
+    assert abs(math.remainder(heading[0] - 0.0, math.tau)) < math.radians(10)  # facing east, at the point
+    # the near rim (the camera's blind zone lies west of it): standing back means further east
+    near_rim = np.array([[1.0, 0.0]])
+    vp, heading = cov.viewpoints(near_rim, 1.0, NONE, 0.3)
+    assert vp[0, 0] > 1.4 and abs(math.remainder(heading[0] - math.pi, math.tau)) < math.radians(15)
+    # an obstacle where the viewpoint would be: nearer (3/4 or 1/2 of the way), never onto it
+    vp, _ = cov.viewpoints(far_rim, 1.0, np.array([[1.95, 0.0]]), 0.3)
+    assert np.hypot(vp[0, 0] - 1.95, vp[0, 1]) >= 0.3 and vp[0, 0] < 2.95
+    # no seen side at all (a point in unseen floor): the point itself, no heading
+    vp, heading = cov.viewpoints(np.array([[-2.0, 0.0]]), 1.0, NONE, 0.3)
+    assert np.allclose(vp, [[-2.0, 0.0]]) and np.isnan(heading[0])

@@ -269,6 +269,21 @@ def test_viewpoint_gives_a_heading_and_is_done_once_visited() -> None:
     assert again.target is not None and again.target[0] < at.x  # off to the exploration point
 
 
+def test_an_exploration_point_with_a_heading_is_faced_at_the_end_of_the_way() -> None:
+    # a frontier viewpoint 0.2 m ahead, facing north (the frontier point lies north of it)
+    expl, none = np.array([[0.2, 0.0], [-3.0, 0.0]]), np.zeros((0, 2))
+    headings = np.array([math.pi / 2, np.nan])
+    pl = BoticelliPlanner()
+    plan = pl.plan(inp(Pose2D(0, 0, 0), None, none, mode="explore", exploration_points=expl,
+                       exploration_headings=headings))  # fmt: skip
+    assert plan.target is not None and math.dist(plan.target, (0.2, 0.0)) < 0.1
+    assert plan.heading is not None and math.isclose(plan.heading, math.pi / 2)
+    # far from it, a step on the way takes no heading
+    far = pl.plan(inp(Pose2D(-1.6, 0, 0), None, none, mode="explore", exploration_points=expl[:1],
+                      exploration_headings=headings[:1]))  # fmt: skip
+    assert far.target is not None and far.target[0] < -1.0 and far.heading is None
+
+
 def test_make_planner_and_params_from_config() -> None:
     p = make_planner("aln", {"gamma": 0.8, "aln": {"steps": [0.4, 0.2], "rounds": [5, 5]}, "grid": {"actions": 4}})
     assert isinstance(p, BoticelliPlanner) and p.kind == "aln" and p.name == "boticelli-aln"
