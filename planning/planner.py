@@ -280,6 +280,8 @@ class BoticelliPlanner:
             if target is not None:
                 path, inside = inner, True
         self._pursue(scene, path if target is not None else np.zeros((0, 2)))
+        if self._pursued is not None:
+            info["pursued"] = (float(self._pursued[0]), float(self._pursued[1]))
         t4 = time.perf_counter()
         v_here = float(value(here[None, :])[0])
         info.update(

@@ -40,6 +40,7 @@ from mapping.types import (
     View,
 )
 from planning.coverage import FloorCoverage, floor_band
+from planning.progress import ExploreProgress
 from planning.rewards import occupied_points, thin_points
 from planning.types import Plan, PlanInput, Planner
 from robotd import payloads
@@ -139,6 +140,8 @@ class Cycle:
         self.polygons: deque[np.ndarray] = deque(maxlen=POLYGONS_KEPT)  # navigation polygons so far (odometry)
         self.coverage = FloorCoverage()  # the floor the camera has seen: frontier = exploration points
         self.frontier = np.zeros((0, 2))
+        self.progress = ExploreProgress()  # explore: dithering in place gives up what it pursues
+        self._new_cells = 0  # floor cells the last LOOK saw first
         # where to look at each frontier point from and the heading that faces it (NaN: none)
         self.frontier_views, self.frontier_headings = np.zeros((0, 2)), np.zeros(0)
         self.barriers: list[tuple[int, np.ndarray]] = []  # (cycle, points) of blocked moves
@@ -270,8 +273,26 @@ class Cycle:
                 # (a forward camera standing on one never sees past it: corridor, edges, 100 cycles still)
                 here = np.array([look.pose.x, look.pose.y])
                 self.coverage.give_up(self.frontier[np.hypot(*(self.frontier - here).T) <= FRONTIER_REACH])
+            if mode == "explore":
+                self._watch_progress(look.pose, plan)
             timings["plan"] = time.perf_counter() - t0
         return updates, plan, timings
+
+    def _watch_progress(self, pose: Pose2D, plan: Plan) -> None:
+        """A robot dithering in place and seeing nothing new gives up the attractors it pursued
+        (planning/progress.py): a frontier point through its viewpoint, a Boticelli exploration point."""
+        pursued = plan.info.get("pursued")
+        stale = self.progress.add(pose.x, pose.y, self._new_cells, pursued)
+        if not len(stale):
+            return
+        for q in stale:
+            if len(self.frontier_views):
+                d = np.hypot(*(self.frontier_views - q).T)
+                self.coverage.give_up(self.frontier[d < 1e-6])
+            if len(self.exploration):
+                self.exploration = self.exploration[np.hypot(*(self.exploration - q).T) >= 1e-6]
+        self.coverage.waypoint = None
+        self.event("explore_stalled", {"x": round(pose.x, 3), "y": round(pose.y, 3), "given_up": len(stale)})
 
     def _update_frontier(self, look: Look, updates: dict[str, MapUpdate]) -> None:
         """Coverage of this LOOK's frames, then the frontier points still worth a visit."""
@@ -289,7 +310,8 @@ class Cycle:
         x, y = look.pose.x, look.pose.y
         self.coverage.add_walls(self.sonar_grid.occupied_points(x, y, SONAR_OBSTACLE_RANGE),
                                 self.sonar_grid.free_points(x, y, SONAR_OBSTACLE_RANGE))  # fmt: skip
-        self.coverage.add_look([(v.camera_pose(), v.intrinsics) for v in look.views], obstacles, FRONTIER_NEAR)
+        self._new_cells = self.coverage.add_look([(v.camera_pose(), v.intrinsics) for v in look.views], obstacles,
+                                                 FRONTIER_NEAR)  # fmt: skip
         pts = self.coverage.frontier(obstacles, self.cfg.robot.radius)
         self.frontier = pts[self.coverage.tried(pts) < FRONTIER_GIVE_UP]
         self.frontier_views, self.frontier_headings = self.frontier, np.full(len(self.frontier), np.nan)
