@@ -250,13 +250,13 @@ async def run_explore(world: str, method: str, seed: int, *, budget_cycles: int,
         reason = "covered" if covered.is_set() else reason
         body = daemon.devices.sim.body if daemon.devices.sim is not None else None
         collisions = body.collisions if body is not None else -1
-        cycles = cycle.cycles
+        cycles, stalls = cycle.cycles, cycle.progress.stalls
     finally:
         daemon.stop_event.set()
         await task
     cover = int(np.count_nonzero(seen & reach)) / n_reach
     return {"world": world, "method": method, "seed": seed, "coverage": round(cover, 3), "collisions": collisions,
-            "cycles": cycles, "wall_time": round(time.monotonic() - t0, 1), "reason": reason,
+            "cycles": cycles, "wall_time": round(time.monotonic() - t0, 1), "reason": reason, "stalls": stalls,
             "track": track}  # fmt: skip
 
 
@@ -332,7 +332,8 @@ def _run_line(r: RunResult) -> str:
 
 def _explore_line(r: dict[str, Any]) -> str:
     return (f"{r['world']:<10} {r['method']:<10} seed {r['seed']}: coverage {r['coverage']:.3f}, {r['collisions']} "
-            f"collisions, {r['cycles']} cycles, {r['wall_time']:.0f} s {r.get('reason', '')}")  # fmt: skip
+            f"collisions, {r['cycles']} cycles, {r['wall_time']:.0f} s {r.get('reason', '')}"
+            + (f", {r['stalls']} stalls given up" if r.get("stalls") else ""))  # fmt: skip
 
 
 def run_all(worlds: list[str], methods: list[str], seeds: range, budget: int, time_scale: float,
