@@ -95,7 +95,6 @@ class _Scene:
     views: list[ViewTarget]
     explore: bool
     facing: F64  # the heading at each of the first attractors (the exploration points), NaN = any
-    anchors: F64  # what each attractor stands for (a viewpoint: the frontier point it looks at)
 
 
 class BoticelliPlanner:
@@ -110,7 +109,6 @@ class BoticelliPlanner:
         self._visited = np.zeros((0, 2))
         self._last_aln: ALN | None = None
         self._pursued: F64 | None = None  # explore: the attractor the last plan headed for
-        self._pursued_anchor: F64 | None = None  # ... and what it stands for (the frontier point a viewpoint looks at)
 
     # --- the scene ------------------------------------------------------------------------------
     def _scene(self, inp: PlanInput) -> _Scene:
@@ -139,20 +137,18 @@ class BoticelliPlanner:
             expl = np.asarray(inp.exploration_points, np.float64).reshape(-1, 2)
             w_in = inp.exploration_weights
             weights = np.ones(len(expl)) if w_in is None else np.asarray(w_in, np.float64).reshape(-1)
-            h_in, a_in = inp.exploration_headings, inp.exploration_anchors
+            h_in = inp.exploration_headings
             headings = np.full(len(expl), np.nan) if h_in is None else np.asarray(h_in, np.float64).reshape(-1)
-            anchors = expl.copy() if a_in is None else np.asarray(a_in, np.float64).reshape(-1, 2)
             if len(expl):
                 ok = ~limits.blocked(expl, use_polygon=False)
-                expl, weights, headings, anchors = expl[ok], weights[ok], headings[ok], anchors[ok]
+                expl, weights, headings = expl[ok], weights[ok], headings[ok]
             if p.use_viewpoints and inp.features:
                 views = viewpoints(inp.features, (inp.pose.x, inp.pose.y), p.viewpoints, self._visited)
                 views = [v for v in views if not limits.blocked(np.array([[v.x, v.y]]), use_polygon=False)[0]]
             if views:
                 expl = np.vstack([expl, [[v.x, v.y] for v in views]])
-                anchors = np.vstack([anchors, [[v.x, v.y] for v in views]])
                 weights = np.concatenate([weights, [v.weight for v in views]])
-            weights = self._committed(expl, anchors, weights, (inp.pose.x, inp.pose.y))
+            weights = self._committed(expl, weights, (inp.pose.x, inp.pose.y))
             rewards = RewardField(rp, cone_pts, expl, weights, None)
             facing = headings
         else:
@@ -160,23 +156,19 @@ class BoticelliPlanner:
             if len(cone_pts):
                 cone_pts = cone_pts[np.hypot(*(cone_pts - gxy).T) > p.goal_post_radius]
             rewards = RewardField(rp, cone_pts, np.zeros((0, 2)), None, inp.goal)
-            facing, anchors = np.zeros(0), np.zeros((0, 2))
-        return _Scene(rewards, limits, views, explore, facing, anchors)
+            facing = np.zeros(0)
+        return _Scene(rewards, limits, views, explore, facing)
 
-    def _committed(self, attractors: F64, anchors: F64, weights: F64, here: tuple[float, float]) -> F64:
-        """The weights with the pursued attractor's raised, while it lasts and is not reached.
-
-        It is found again by what it stands for (its anchor): a viewpoint moves by half a metre
-        when the floor seen round its frontier point changes, the frontier point by a cell or two."""
-        p, a = self.params, self._pursued_anchor
-        if a is None or not len(attractors):
-            self._pursued = self._pursued_anchor = None
+    def _committed(self, attractors: F64, weights: F64, here: tuple[float, float]) -> F64:
+        """The weights with the pursued attractor's raised, while it lasts and is not reached."""
+        p, q = self.params, self._pursued
+        if q is None or not len(attractors) or math.hypot(q[0] - here[0], q[1] - here[1]) <= p.commit_release:
+            self._pursued = None
             return weights
-        d = np.hypot(anchors[:, 0] - a[0], anchors[:, 1] - a[1])
+        d = np.hypot(attractors[:, 0] - q[0], attractors[:, 1] - q[1])
         k = int(np.argmin(d))
-        there = math.hypot(attractors[k, 0] - here[0], attractors[k, 1] - here[1]) <= p.commit_release
-        if d[k] > p.commit_match or there:
-            self._pursued = self._pursued_anchor = None
+        if d[k] > p.commit_match:
+            self._pursued = None
             return weights
         out = weights.copy()
         out[k] *= p.commit_gain
@@ -186,11 +178,10 @@ class BoticelliPlanner:
         """Explore: remember the attractor nearest the end of the path the robot sets off on."""
         att = scene.rewards.attractors
         if not scene.explore or not len(att) or not len(path):
-            self._pursued = self._pursued_anchor = None
+            self._pursued = None
             return
         end = path[-1]
-        k = int(np.argmin(np.hypot(att[:, 0] - end[0], att[:, 1] - end[1])))
-        self._pursued, self._pursued_anchor = att[k].copy(), scene.anchors[k].copy()
+        self._pursued = att[int(np.argmin(np.hypot(att[:, 0] - end[0], att[:, 1] - end[1])))].copy()
 
     def _box(self, inp: PlanInput, scene: _Scene) -> GridSpec:
         """The known area: robot, goal, attractors and obstacles plus a margin; the resolution

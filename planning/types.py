@@ -21,9 +21,6 @@ class PlanInput:
     exploration_weights: NDArray[np.float64] | None = None  # (M,) their cones' weights (0..1], None = 1
     # (M,) the heading to face at each exploration point [rad] (a frontier viewpoint), NaN = any; None = all any
     exploration_headings: NDArray[np.float64] | None = None
-    # (M, 2) what each exploration point stands for [m] (a viewpoint: the frontier point it looks
-    # at; the planner keeps pursuing an attractor by it); None = the points themselves
-    exploration_anchors: NDArray[np.float64] | None = None
     navpoly: NavPolygon | None = None  # the latest navigable area, if a method gives one
     grid: OccupancyGrid | None = None  # the latest (fused) occupancy grid, if any
     features: tuple[Feature, ...] = ()

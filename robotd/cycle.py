@@ -522,19 +522,16 @@ class Cycle:
         feats = tuple(f for u in updates.values() for f in u.features)
         attract = np.vstack([self.exploration, self.frontier_views])
         headings = np.concatenate([np.full(len(self.exploration), np.nan), self.frontier_headings])
-        anchors = np.vstack([self.exploration, self.frontier])
         # a frontier point pulls by how much unseen floor lies round it (a speck behind a box, little)
         weights = np.concatenate([np.ones(len(self.exploration)), self.coverage.gain(self.frontier)])
         region = np.array(self.cfg.planning.explore_region, dtype=np.float64).reshape(-1, 2)
         if len(region) and len(attract):
             inside = inside_polygon(attract, region)
-            attract, weights, headings, anchors = attract[inside], weights[inside], headings[inside], anchors[inside]
+            attract, weights, headings = attract[inside], weights[inside], headings[inside]
         # the walls the sonar found: a weaker pull through them, and a waypoint round them
         attract, weights = self.coverage.targets(attract, (pose.x, pose.y), WALL_CLEARANCE * self.cfg.robot.radius,
                                                  weights)  # fmt: skip
-        extra = attract[len(headings) :]  # the waypoint: it stands for itself, any heading
-        headings = np.concatenate([headings, np.full(len(extra), np.nan)])
-        anchors = np.vstack([anchors, extra])
+        headings = np.concatenate([headings, np.full(len(attract) - len(headings), np.nan)])
         return PlanInput(
             pose=pose,
             mode="auto" if mode == "auto" else "explore",
@@ -543,7 +540,6 @@ class Cycle:
             exploration_points=attract,
             exploration_weights=weights,
             exploration_headings=headings,
-            exploration_anchors=anchors,
             navpoly=nav,
             grid=grid,
             features=feats,

@@ -3,7 +3,6 @@ viewpoints, construction from config, and the never-into-an-obstacle property.""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Any, Literal
 
@@ -376,29 +375,6 @@ def test_explore_keeps_heading_for_the_attractor_it_set_off_for() -> None:
     assert later.target is not None and later.target[1] > 0.6  # on north, toward the gap
     fresh = BoticelliPlanner(PlannerParams()).plan(explore(0.35, wall))
     assert fresh.target is not None and fresh.target[1] < 0.35  # what the commitment prevents
-
-
-def test_the_commitment_follows_a_viewpoint_by_the_frontier_point_it_looks_at() -> None:
-    """As above, but the north attractor is a frontier viewpoint that moves 0.5 m (its frontier
-    point's seen side changed): matched by its anchor, the robot keeps on north."""
-    anchors = np.array([[0.0, 3.8], [0.0, -3.8]])
-    wall = np.array([[x, 1.0] for x in np.arange(-1.5, 1.5, 0.05) if abs(x) > 0.3])
-
-    def explore(y: float, obst: np.ndarray, north: tuple[float, float]) -> PlanInput:
-        att = np.array([north, [0.0, -2.0]])
-        return inp(Pose2D(0.0, y, 0.0), None, obst, mode="explore", exploration_points=att,
-                   exploration_anchors=anchors, max_step=0.3)  # fmt: skip
-
-    pl = BoticelliPlanner(PlannerParams())
-    first = pl.plan(explore(0.05, np.zeros((0, 2)), (0.0, 2.0)))
-    assert first.target is not None and first.target[1] > 0.3
-    later = pl.plan(explore(0.35, wall, (0.5, 2.0)))
-    assert later.target is not None and later.target[1] > 0.6
-    # without anchors (each point stands for itself) the moved viewpoint is a new attractor
-    pl = BoticelliPlanner(PlannerParams())
-    pl.plan(explore(0.05, np.zeros((0, 2)), (0.0, 2.0)))
-    moved = pl.plan(dataclasses.replace(explore(0.35, wall, (0.5, 2.0)), exploration_anchors=None))
-    assert moved.target is not None and moved.target[1] < 0.35
 
 
 def test_explore_stays_inside_the_region() -> None:
