@@ -12,7 +12,9 @@ from drivers.sim.world import load_world
 from robotd.acceptance import GOAL_HALF_SIZE, run_explore, run_once
 
 EXPLORE_CYCLES = 25
-EXPLORE_COVERAGE = 0.5  # measured 0.62 in 25 cycles (the full acceptance runs to 80 %)
+# measured: the run reaches 0.80 (and stops) in 21 cycles, seeds 0-2 of the acceptance in 15-23
+# (0.62 in 25 before the frontier viewpoints); the full acceptance runs to 80 %
+EXPLORE_COVERAGE = 0.7
 
 
 @pytest.mark.slow
