@@ -41,7 +41,7 @@ class ExploreProgress:
 
     def add(self, x: float, y: float, new_cells: int, pursued: tuple[float, float] | None) -> F64:
         """One LOOK at (x, y) [m] that saw `new_cells` new floor cells and the attractor its plan
-        pursues (None: none); returns the pursued attractors (K, 2) to give up, usually none."""
+        pursues (None: none); returns the pursued attractors (K, 2, each once) to give up, usually none."""
         p = self.params
         self._looks.append((x, y, new_cells, pursued))
         if len(self._looks) < p.looks:
@@ -53,4 +53,4 @@ class ExploreProgress:
         stale = [q for _, _, _, q in self._looks if q is not None]
         self._looks.clear()
         self.stalls += 1
-        return np.array(stale, np.float64).reshape(-1, 2)
+        return np.unique(np.array(stale, np.float64).reshape(-1, 2), axis=0)

@@ -14,7 +14,7 @@ def test_to_and_fro_seeing_nothing_new_gives_up_the_pursued_attractors_once() ->
     for k in range(8):  # 0.28 m to and fro, as in the office (focus seed 3, cycles 97-118)
         out.append(watch.add(1.8, 3.0 + 0.28 * (k % 2), 1, north if k % 2 == 0 else south))
     assert all(len(o) == 0 for o in out[:-1])
-    assert {tuple(p) for p in out[-1]} == {north, south} and watch.stalls == 1
+    assert sorted(map(tuple, out[-1].tolist())) == [south, north] and watch.stalls == 1  # each once
     # the watch starts afresh: the next LOOK alone gives nothing up
     assert len(watch.add(1.8, 3.0, 0, north)) == 0
 

@@ -52,3 +52,22 @@ def test_exploration_points_an_earlier_polygon_covers_are_not_new() -> None:
     kept = {tuple(np.round(p, 2)) for p in c.exploration}
     # (1.0, 0) is inside the newer polygon; (0.5, 0) inside the older one
     assert kept == {(-1.0, 0.5), (2.5, 0.0), (1.5, 1.0)}
+
+
+def test_a_stall_in_place_gives_up_the_frontier_point_behind_the_pursued_viewpoint() -> None:
+    from planning.types import Plan
+
+    events: list[tuple[str, dict[str, object]]] = []
+    c = Cycle(load_config(None), FakeClock(), None, None, None, [], None,  # type: ignore[arg-type]
+              lambda kind, data=None, *a: events.append((kind, data or {})))  # fmt: skip
+    c.coverage._ensure(np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
+    c.frontier = np.array([[2.0, 0.0], [-2.0, 0.0]])
+    c.frontier_views = np.array([[0.5, 0.0], [-0.5, 0.0]])  # where each is looked at from
+    c.exploration = np.array([[0.0, 2.0]])
+    c._new_cells = 0
+    for k in range(8):  # to and fro, pursuing the east viewpoint and the exploration point
+        pursued = (0.5, 0.0) if k % 2 else (0.0, 2.0)
+        c._watch_progress(Pose2D(0.1 * (k % 2), 0.0, 0.0), Plan((0.3, 0.0), info={"pursued": pursued}))
+    assert c.coverage.tried(c.frontier).tolist() == [255, 0]  # east given up, west untouched
+    assert c.exploration.shape == (0, 2)
+    assert [k for k, _ in events] == ["explore_stalled"] and events[0][1]["given_up"] == 2
