@@ -307,12 +307,12 @@ class BoticelliPlanner:
                 # the polygon is all a camera-only robot knows to be free, and it allows no move
                 # nearer: as close as the robot can be sure of (the sonar's and obstacles' cases above)
                 return Plan(None, None, True, "goal reached (as close as the navigation polygon allows)", path, info)
-            why = "no admissible move"
+            why, best_here = "no admissible move", False
             if len(path) >= 2:
                 why = "the polygon bounds the next move to nothing"
             elif not scene.limits.blocked(here[None, :], use_polygon=False)[0]:
-                why = "staying is best (value maximum)"
-            return Plan(None, None, False, why, path, info)
+                why, best_here = "staying is best (value maximum)", True
+            return Plan(None, None, False, why, path, info, best_here=best_here)
         heading = None
         for v in scene.views:
             if math.hypot(v.x - target[0], v.y - target[1]) < p.viewpoints.reach:

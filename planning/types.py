@@ -39,6 +39,7 @@ class Plan:
     reason: str = ""
     path: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))  # greedy rollout [m]
     info: dict[str, Any] = field(default_factory=dict)  # planner diagnostics (timings, value range...)
+    best_here: bool = False  # no move because the value is highest where the robot stands
 
 
 class Planner(Protocol):

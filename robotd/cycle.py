@@ -268,7 +268,7 @@ class Cycle:
                         plan = dataclasses.replace(alt, reason=f"no way to the goal ({plan.reason}): exploring")
             elif plan.target is not None:
                 self._no_way = 0
-            if mode == "explore" and plan.target is None and plan.reason.startswith("staying is best"):
+            if mode == "explore" and plan.target is None and plan.best_here:
                 # the value leads nowhere but here: the frontier points at the robot are no way on
                 # (a forward camera standing on one never sees past it: corridor, edges, 100 cycles still)
                 here = np.array([look.pose.x, look.pose.y])

@@ -392,3 +392,16 @@ def test_explore_stays_inside_the_region() -> None:
     # outside the region (it drifted out) the robot may still drive back in
     out = BoticelliPlanner(PlannerParams()).plan(inp(Pose2D(3.3, 0.0, 0.0), None, wall, region=region, **kw))
     assert out.target is not None
+
+
+def test_a_plan_that_stays_because_the_value_is_highest_here_says_so() -> None:
+    # the only exploration point is where the robot stands: no move is better than none
+    here = BoticelliPlanner().plan(
+        inp(Pose2D(0, 0, 0), None, np.zeros((0, 2)), mode="explore", exploration_points=np.array([[0.0, 0.0]]))
+    )
+    assert here.target is None and not here.reached and here.best_here, here.reason
+    # a move on is no such plan
+    on = BoticelliPlanner().plan(
+        inp(Pose2D(0, 0, 0), None, np.zeros((0, 2)), mode="explore", exploration_points=np.array([[2.0, 0.0]]))
+    )
+    assert on.target is not None and not on.best_here
