@@ -94,7 +94,7 @@ class _Scene:
     limits: HardLimits
     views: list[ViewTarget]
     explore: bool
-    facing: F64  # the heading at each of the first attractors (the exploration points), NaN = any
+    facing: F64  # the heading to face at each attractor (a viewpoint's), NaN = any
 
 
 class BoticelliPlanner:
@@ -148,6 +148,7 @@ class BoticelliPlanner:
             if views:
                 expl = np.vstack([expl, [[v.x, v.y] for v in views]])
                 weights = np.concatenate([weights, [v.weight for v in views]])
+                headings = np.concatenate([headings, [v.heading for v in views]])
             weights = self._committed(expl, weights, (inp.pose.x, inp.pose.y))
             rewards = RewardField(rp, cone_pts, expl, weights, None)
             facing = headings
@@ -314,13 +315,9 @@ class BoticelliPlanner:
                 why, best_here = "staying is best (value maximum)", True
             return Plan(None, None, False, why, path, info, best_here=best_here)
         heading = None
-        for v in scene.views:
-            if math.hypot(v.x - target[0], v.y - target[1]) < p.viewpoints.reach:
-                heading = v.heading
-                break
-        if heading is None and np.isfinite(scene.facing).any():
-            # a frontier viewpoint the move ends at: face the frontier point there
-            att = scene.rewards.attractors[: len(scene.facing)]
+        if np.isfinite(scene.facing).any():
+            # a viewpoint (a feature's, a frontier point's) the move ends at: face what it looks at
+            att = scene.rewards.attractors
             d = np.hypot(att[:, 0] - target[0], att[:, 1] - target[1])
             d[~np.isfinite(scene.facing)] = np.inf
             k = int(np.argmin(d))

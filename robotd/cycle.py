@@ -24,7 +24,7 @@ import numpy as np
 
 from drivers.clock import Clock
 from drivers.link import LinkState
-from mapping.camera import CameraMount, Intrinsics
+from mapping.camera import CameraMount, CameraPose, Intrinsics
 from mapping.goal_detect import GoalParams, GoalPrior, detect_goal
 from mapping.navpoly import inside_polygon, seen_free
 from mapping.sonar_grid import SonarGrid
@@ -310,12 +310,12 @@ class Cycle:
         x, y = look.pose.x, look.pose.y
         self.coverage.add_walls(self.sonar_grid.occupied_points(x, y, SONAR_OBSTACLE_RANGE),
                                 self.sonar_grid.free_points(x, y, SONAR_OBSTACLE_RANGE))  # fmt: skip
-        self._new_cells = self.coverage.add_look([(v.camera_pose(), v.intrinsics) for v in look.views], obstacles,
-                                                 FRONTIER_NEAR)  # fmt: skip
+        frames = [(v.camera_pose(), v.intrinsics) for v in look.views]
+        self._new_cells = self.coverage.add_look(frames, obstacles, FRONTIER_NEAR)
         pts = self.coverage.frontier(obstacles, self.cfg.robot.radius)
         self.frontier = pts[self.coverage.tried(pts) < FRONTIER_GIVE_UP]
         self.frontier_views, self.frontier_headings = self.frontier, np.full(len(self.frontier), np.nan)
-        standoff = _standoff(look, self.coverage.params.max_range)
+        standoff = _standoff(frames, self.coverage.params.max_range)
         if standoff > 0:
             self.frontier_views, self.frontier_headings = self.coverage.viewpoints(
                 self.frontier, standoff, obstacles, WALL_CLEARANCE * self.cfg.robot.radius
@@ -771,19 +771,18 @@ def plan_payload(plan: Plan, goal: tuple[float, float] | None) -> dict[str, Any]
     }
 
 
-def _standoff(look: Look, max_range: float) -> float:
+def _standoff(frames: Sequence[tuple[CameraPose, Intrinsics]], max_range: float) -> float:
     """[m] how far back from a frontier point a camera that looks one way stands to see past it: a
     third into the floor band its frame sees (level edge camera 1.8 m, the focus camera 0.6 m);
     0 for a LOOK whose frames look round (a PTU scan sees round the robot wherever it stands)."""
-    if not look.views:
+    if not frames:
         return 0.0
-    axes = np.array([v.camera_pose().rotation[:, 2] for v in look.views])
+    axes = np.array([pose.rotation[:, 2] for pose, _ in frames])
     yaw = np.arctan2(axes[:, 1], axes[:, 0])
     spread = np.abs(np.angle(np.exp(1j * (yaw - yaw[0]))))
     if spread.max() > math.radians(10):
         return 0.0
-    v = look.views[0]
-    near, far = floor_band(v.camera_pose(), v.intrinsics, max_range)
+    near, far = floor_band(frames[0][0], frames[0][1], max_range)
     return near + (far - near) / 3
 
 
