@@ -768,4 +768,6 @@ def evaluate_edges(
         "stage_ms_median": {k: 1e3 * float(np.median(v)) for k, v in stage_s.items()},
         "poses": poses,
         "features_world": [[float(a), float(b)] for a, b in fxy],
+        "seen_indices": [int(j) for j in seen_all],  # into sim.edges
+        "placeable_indices": [int(j) for j in seen],
     }

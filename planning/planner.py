@@ -73,6 +73,8 @@ class PlannerParams:
     commit_gain: float = 3.0
     commit_match: float = 0.3  # [m] frontier points move a little as the frontier grows
     commit_release: float = 0.4  # [m]
+    # ... and stays the pursued one while the plan's path closes in on it by this share of its length
+    commit_closing: float = 0.5
     occupied_spacing: float = 0.1  # [m] occupied grid cells thinned to this for the cones
     warm_start: bool = True  # ALN: start from the previous solve
     rewards: RewardParams = field(default_factory=RewardParams)
@@ -176,12 +178,24 @@ class BoticelliPlanner:
         return out
 
     def _pursue(self, scene: _Scene, path: F64) -> None:
-        """Explore: remember the attractor nearest the end of the path the robot sets off on."""
-        att = scene.rewards.attractors
+        """Explore: remember the attractor the path the robot sets off on heads for: the committed
+        one while the path closes in on it, else the one nearest the path's end.
+
+        The rollout is 1.5 m long; an attractor farther than that is rarely the one nearest the end,
+        and picking the nearest alone moved the commitment to whatever stood beside the way (office,
+        edges: 18 of 84 LOOKs switched while the committed attractor was still there)."""
+        att, q = scene.rewards.attractors, self._pursued
         if not scene.explore or not len(att) or not len(path):
             self._pursued = None
             return
         end = path[-1]
+        if q is not None and len(path) >= 2:
+            length = float(np.hypot(*np.diff(path, axis=0).T).sum())
+            closing = math.dist(path[0], q) - math.dist(end, q)
+            if closing >= self.params.commit_closing * length:
+                k = int(np.argmin(np.hypot(att[:, 0] - q[0], att[:, 1] - q[1])))
+                self._pursued = att[k].copy()  # the committed one as it stands now (it may have moved a little)
+                return
         self._pursued = att[int(np.argmin(np.hypot(att[:, 0] - end[0], att[:, 1] - end[1])))].copy()
 
     def _box(self, inp: PlanInput, scene: _Scene) -> GridSpec:

@@ -377,6 +377,23 @@ def test_explore_keeps_heading_for_the_attractor_it_set_off_for() -> None:
     assert fresh.target is not None and fresh.target[1] < 0.35  # what the commitment prevents
 
 
+def test_explore_pursues_a_far_attractor_past_a_weak_one_beside_the_way() -> None:
+    """The committed attractor lies beyond the 1.5 m rollout; a weak one stands beside where the
+    path ends. The path still heads for the committed one, so it stays the pursued one (picked as
+    nearest the path's end, the commitment moved to the weak one and the robot turned to it)."""
+    far, weak = np.array([0.0, 3.0]), np.array([0.6, 1.6])
+    pl = BoticelliPlanner(PlannerParams())
+    first = pl.plan(inp(Pose2D(0.0, 0.0, 0.0), None, np.zeros((0, 2)), mode="explore",
+                        exploration_points=far[None, :], max_step=0.3))  # fmt: skip
+    assert first.info["pursued"] == pytest.approx(tuple(far))
+    for y in (0.2, 0.4):
+        plan = pl.plan(inp(Pose2D(0.0, y, 0.0), None, np.zeros((0, 2)), mode="explore",
+                           exploration_points=np.array([far, weak]), exploration_weights=np.array([1.0, 0.3]),
+                           max_step=0.3))  # fmt: skip
+        assert plan.info["pursued"] == pytest.approx(tuple(far))
+        assert plan.target is not None and abs(plan.target[0]) < 0.05 and plan.target[1] > y + 0.25
+
+
 def test_explore_stays_inside_the_region() -> None:
     """An exploration point behind a wall whose short way round leaves the region: the fence sends
     the robot the long way, inside."""
