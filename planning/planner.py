@@ -74,7 +74,6 @@ class PlannerParams:
     commit_match: float = 0.3  # [m] frontier points move a little as the frontier grows
     commit_release: float = 0.4  # [m]
     # ... and stays the pursued one while the plan's path closes in on it by this share of its length
-    # (up to where the path comes nearest it)
     commit_closing: float = 0.5
     occupied_spacing: float = 0.1  # [m] occupied grid cells thinned to this for the cones
     warm_start: bool = True  # ALN: start from the previous solve
@@ -180,8 +179,7 @@ class BoticelliPlanner:
 
     def _pursue(self, scene: _Scene, path: F64) -> None:
         """Explore: remember the attractor the path the robot sets off on heads for: the committed
-        one while the path closes in on it (up to where it comes nearest), else the one nearest
-        the path's end.
+        one while the path closes in on it, else the one nearest the path's end.
 
         The rollout is 1.5 m long; an attractor farther than that is rarely the one nearest the end,
         and picking the nearest alone moved the commitment to whatever stood beside the way (office,
@@ -192,11 +190,9 @@ class BoticelliPlanner:
             return
         end = path[-1]
         if q is not None and len(path) >= 2:
-            # up to where the path comes nearest it (a path that passes it and goes on still heads for it)
-            d = np.hypot(*(path - q).T)
-            n = int(np.argmin(d))
-            length = float(np.hypot(*np.diff(path[: n + 1], axis=0).T).sum())
-            if n > 0 and d[0] - d[n] >= self.params.commit_closing * length:
+            length = float(np.hypot(*np.diff(path, axis=0).T).sum())
+            closing = math.dist(path[0], q) - math.dist(end, q)
+            if closing >= self.params.commit_closing * length:
                 k = int(np.argmin(np.hypot(att[:, 0] - q[0], att[:, 1] - q[1])))
                 self._pursued = att[k].copy()  # the committed one as it stands now (it may have moved a little)
                 return

@@ -394,20 +394,6 @@ def test_explore_pursues_a_far_attractor_past_a_weak_one_beside_the_way() -> Non
         assert plan.target is not None and abs(plan.target[0]) < 0.05 and plan.target[1] > y + 0.25
 
 
-def test_explore_pursues_an_attractor_its_path_passes_on_the_way_to_a_stronger_one() -> None:
-    """The path runs through the committed attractor and on toward a stronger one beyond: it still
-    heads for the committed one first (by the path's end alone, the commitment skipped to the far one)."""
-    near, far = np.array([0.1, 0.9]), np.array([0.0, 2.0])
-    pl = BoticelliPlanner(PlannerParams())
-    pl.plan(inp(Pose2D(0.0, 0.0, 0.0), None, np.zeros((0, 2)), mode="explore", exploration_points=near[None, :],
-                max_step=0.3))  # fmt: skip
-    plan = pl.plan(inp(Pose2D(0.0, 0.2, 0.0), None, np.zeros((0, 2)), mode="explore",
-                       exploration_points=np.array([near, far]), exploration_weights=np.array([1.0, 6.0]),
-                       max_step=0.3))  # fmt: skip
-    assert math.dist(plan.path[-1], far) < math.dist(plan.path[-1], near)  # the way goes on past it
-    assert plan.info["pursued"] == pytest.approx(tuple(near))
-
-
 def test_explore_stays_inside_the_region() -> None:
     """An exploration point behind a wall whose short way round leaves the region: the fence sends
     the robot the long way, inside."""
