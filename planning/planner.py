@@ -188,15 +188,12 @@ class BoticelliPlanner:
         if not scene.explore or not len(att) or not len(path):
             self._pursued = None
             return
-        end = path[-1]
+        mark = path[-1]
         if q is not None and len(path) >= 2:
             length = float(np.hypot(*np.diff(path, axis=0).T).sum())
-            closing = math.dist(path[0], q) - math.dist(end, q)
-            if closing >= self.params.commit_closing * length:
-                k = int(np.argmin(np.hypot(att[:, 0] - q[0], att[:, 1] - q[1])))
-                self._pursued = att[k].copy()  # the committed one as it stands now (it may have moved a little)
-                return
-        self._pursued = att[int(np.argmin(np.hypot(att[:, 0] - end[0], att[:, 1] - end[1])))].copy()
+            if math.dist(path[0], q) - math.dist(path[-1], q) >= self.params.commit_closing * length:
+                mark = q  # the committed one as it stands now (it may have moved a little)
+        self._pursued = att[int(np.argmin(np.hypot(att[:, 0] - mark[0], att[:, 1] - mark[1])))].copy()
 
     def _box(self, inp: PlanInput, scene: _Scene) -> GridSpec:
         """The known area: robot, goal, attractors and obstacles plus a margin; the resolution
