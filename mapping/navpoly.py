@@ -40,6 +40,9 @@ navigable, wherever there is no information, and its test area was walled with c
   with none gets no point: the fit at level 0.2 crosses before the surface (its smoothing in r and
   its bounded pan slope), and so made rings of points in front of every textured object (around
   the goal post they closed the way to it). Without surface points, at the unshrunk free range.
+- Body margin: the polygon is shrunk by the radius plus `body_margin` (5 cm). A scan's depth is a
+  few cm off; shrunk by the bare radius, a B12 drawn to a plain wall stopped with its disc on the
+  wall's face.
 """
 
 from __future__ import annotations
@@ -78,6 +81,10 @@ class NavPolyParams:
     remember_margin: float = 0.05  # ... until a scan's evidence reaches this far past one [m]
     remember_clearance: float = 0.03  # ... kept this much farther from the body than a surface point [m]
     remember_agree: float = 0.06  # ... only where another scan's evidence ended this near [m]
+    # The polygon keeps the body this much farther [m] from what bounds it than the radius: a
+    # scan's depth is a few cm off, and with the bare radius a B12 drawn to a plain wall stopped
+    # with its disc on the wall's face (office explore: 6 contact ticks in one run)
+    body_margin: float = 0.05
 
 
 def horizontal(r: F64, h: float) -> F64:
@@ -199,6 +206,7 @@ def local_polygon(
     disc is free: free distances are at least the radius (an occupancy fit that reaches the
     robot's body is extrapolating into the camera's blind zone).
     """
+    robot_radius = robot_radius + params.body_margin
     fh = np.asarray(free_h, dtype=np.float64)
     clamped = np.zeros(fh.shape, dtype=bool)
     if blind is not None:

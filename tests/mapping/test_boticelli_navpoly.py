@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -77,8 +78,9 @@ def test_intersection_over_heights_shrink_and_points() -> None:
     wall = np.abs(ANG) < math.radians(30)
     free[1, wall] = 0.7 / np.cos(ANG[wall])  # a wall at x = 0.7 seen at one height only
     loc = local_polygon(ANG, free, (0.0, 0.0), 0.2, p)
-    # straight ahead the robot centre stops 0.2 m before the wall; beside the wall sector, the cap
-    assert loc.dist[180] == pytest.approx(0.5, abs=1e-6)
+    # straight ahead the robot centre stops the radius and the margin before the wall; beside it, the cap
+    assert p.body_margin > 0 and loc.dist[180] == pytest.approx(0.5 - p.body_margin, abs=1e-6)
+    assert local_polygon(ANG, free, (0.0, 0.0), 0.2, replace(p, body_margin=0.0)).dist[180] == pytest.approx(0.5)
     assert loc.dist[180 + 90] == pytest.approx(p.cap)
     obst, expl = sample_points(loc, p)
     assert len(obst) > 0 and len(expl) > 0
@@ -87,7 +89,7 @@ def test_intersection_over_heights_shrink_and_points() -> None:
     # nothing of the polygon is within the robot radius of the wall
     g = np.mgrid[-1.2:1.2:0.01, -1.2:1.2:0.01].reshape(2, -1).T
     inside = points_in_star(loc, g)
-    assert not np.any(inside & (g[:, 0] > 0.7 - 0.2 + 0.01) & (np.abs(g[:, 1]) < 0.3))
+    assert not np.any(inside & (g[:, 0] > 0.7 - 0.2 - p.body_margin + 0.01) & (np.abs(g[:, 1]) < 0.3))
 
 
 def test_obstacle_points_sit_on_the_surface_that_evidences_them() -> None:
@@ -112,7 +114,7 @@ def test_obstacle_points_sit_on_the_surface_that_evidences_them() -> None:
 
 
 def test_robot_disc_is_free_even_when_the_fit_says_otherwise() -> None:
-    p = NavPolyParams()
+    p = NavPolyParams(body_margin=0.0)  # the bare radius
     free = np.full((1, 360), 2.0)
     free[0, 100] = 0.0  # a spurious zero range in one direction
     loc = local_polygon(ANG, free, (0.0, 0.0), 0.2, p)
@@ -159,7 +161,7 @@ def test_unknown_sector_is_not_free_and_does_not_close_the_polygon() -> None:
 
 def test_reach_to_a_surface_bounds_the_disc_like_an_obstacle() -> None:
     """Rays ended 0.8 m out ahead (e.g. at the foot of a plain wall the fit knows nothing about)."""
-    p = NavPolyParams()
+    p = NavPolyParams(body_margin=0.0)  # the bare radius
     reach = np.full(360, 3.0)
     ahead = np.abs(ANG) < math.radians(30)
     reach[ahead] = 0.8
@@ -176,7 +178,7 @@ def test_reach_to_a_surface_bounds_the_disc_like_an_obstacle() -> None:
 
 def test_blind_zone_extrapolation_does_not_close_the_polygon() -> None:
     """A low height's fit says 0.1 m all round, but the camera sees that height only from 0.5 m."""
-    p = NavPolyParams()
+    p = NavPolyParams(body_margin=0.0)  # the bare radius
     free = np.full((2, 360), 3.0)
     free[0] = 0.1
     closed = local_polygon(ANG, free, (0.0, 0.0), 0.2, p)
