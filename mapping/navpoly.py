@@ -40,9 +40,10 @@ navigable, wherever there is no information, and its test area was walled with c
   with none gets no point: the fit at level 0.2 crosses before the surface (its smoothing in r and
   its bounded pan slope), and so made rings of points in front of every textured object (around
   the goal post they closed the way to it). Without surface points, at the unshrunk free range.
-- Body margin: the polygon is shrunk by the radius plus `body_margin` (5 cm). A scan's depth is a
-  few cm off; shrunk by the bare radius, a B12 drawn to a plain wall stopped with its disc on the
-  wall's face.
+- Body margin: from the evidence reach the polygon keeps the radius plus `body_margin` (5 cm). A
+  plain wall is seen only where the floor ends, a few cm off; with the bare radius, a B12 drawn to a
+  plain wall stopped with its disc on the wall's face. (Applied to every bound, the margin cut the
+  arena polygons' share of the reachable floor from 0.68 to 0.53.)
 """
 
 from __future__ import annotations
@@ -81,9 +82,9 @@ class NavPolyParams:
     remember_margin: float = 0.05  # ... until a scan's evidence reaches this far past one [m]
     remember_clearance: float = 0.03  # ... kept this much farther from the body than a surface point [m]
     remember_agree: float = 0.06  # ... only where another scan's evidence ended this near [m]
-    # The polygon keeps the body this much farther [m] from what bounds it than the radius: a
-    # scan's depth is a few cm off, and with the bare radius a B12 drawn to a plain wall stopped
-    # with its disc on the wall's face (office explore: 6 contact ticks in one run)
+    # The polygon keeps the body this much farther [m] than the radius from where the evidence ends
+    # (the reach): a plain wall is seen only as the end of the floor, a few cm off, and with the bare
+    # radius a B12 drawn to one stopped with its disc on the wall's face (office explore: 6 contact ticks in one run)
     body_margin: float = 0.05
 
 
@@ -206,7 +207,6 @@ def local_polygon(
     disc is free: free distances are at least the radius (an occupancy fit that reaches the
     robot's body is extrapolating into the camera's blind zone).
     """
-    robot_radius = robot_radius + params.body_margin
     fh = np.asarray(free_h, dtype=np.float64)
     clamped = np.zeros(fh.shape, dtype=bool)
     if blind is not None:
@@ -221,17 +221,20 @@ def local_polygon(
     ptu = np.array(ptu_xy, dtype=np.float64)
     boundary = ptu + free[:, None] * u
     radial = np.full(len(pans), np.inf)
+    ends = np.zeros((0, 2))
     if reach is not None:
         reach = np.minimum(np.asarray(reach, dtype=np.float64), params.r_max)
         sweeps = (reach >= params.evidence_sweep_min) & (reach < free)
-        boundary = np.vstack([boundary, ptu + reach[sweeps, None] * u[sweeps]])
-        # the centre never goes past the reach less the radius (head-on), also where it does not sweep
-        radial = np.maximum(reach - robot_radius, 0.0)
+        ends = ptu + reach[sweeps, None] * u[sweeps]
+        # the centre never goes past the reach less the radius and margin (head-on), also where it does not sweep
+        radial = np.maximum(reach - robot_radius - params.body_margin, 0.0)
     if surface is not None and len(surface):
         boundary = np.vstack([boundary, np.asarray(surface, dtype=np.float64).reshape(-1, 2)])
     # points beyond the cap plus the radius cannot stop a disc that goes no farther than the cap
     boundary = boundary[np.hypot(boundary[:, 0], boundary[:, 1]) < params.cap + robot_radius]
     dist = np.minimum(swept_limit(pans, boundary, robot_radius, params.cap), radial)
+    if len(ends):
+        dist = np.minimum(dist, swept_limit(pans, ends, robot_radius + params.body_margin, params.cap))
     if remembered is not None and len(remembered):
         # with a clearance: where a floor point met a wall, seen from farther, moved by the odometry since
         rr = robot_radius + params.remember_clearance

@@ -78,9 +78,8 @@ def test_intersection_over_heights_shrink_and_points() -> None:
     wall = np.abs(ANG) < math.radians(30)
     free[1, wall] = 0.7 / np.cos(ANG[wall])  # a wall at x = 0.7 seen at one height only
     loc = local_polygon(ANG, free, (0.0, 0.0), 0.2, p)
-    # straight ahead the robot centre stops the radius and the margin before the wall; beside it, the cap
-    assert p.body_margin > 0 and loc.dist[180] == pytest.approx(0.5 - p.body_margin, abs=1e-6)
-    assert local_polygon(ANG, free, (0.0, 0.0), 0.2, replace(p, body_margin=0.0)).dist[180] == pytest.approx(0.5)
+    # straight ahead the robot centre stops 0.2 m before the wall; beside the wall sector, the cap
+    assert loc.dist[180] == pytest.approx(0.5, abs=1e-6)
     assert loc.dist[180 + 90] == pytest.approx(p.cap)
     obst, expl = sample_points(loc, p)
     assert len(obst) > 0 and len(expl) > 0
@@ -89,7 +88,7 @@ def test_intersection_over_heights_shrink_and_points() -> None:
     # nothing of the polygon is within the robot radius of the wall
     g = np.mgrid[-1.2:1.2:0.01, -1.2:1.2:0.01].reshape(2, -1).T
     inside = points_in_star(loc, g)
-    assert not np.any(inside & (g[:, 0] > 0.7 - 0.2 - p.body_margin + 0.01) & (np.abs(g[:, 1]) < 0.3))
+    assert not np.any(inside & (g[:, 0] > 0.7 - 0.2 + 0.01) & (np.abs(g[:, 1]) < 0.3))
 
 
 def test_obstacle_points_sit_on_the_surface_that_evidences_them() -> None:
@@ -114,7 +113,7 @@ def test_obstacle_points_sit_on_the_surface_that_evidences_them() -> None:
 
 
 def test_robot_disc_is_free_even_when_the_fit_says_otherwise() -> None:
-    p = NavPolyParams(body_margin=0.0)  # the bare radius
+    p = NavPolyParams()
     free = np.full((1, 360), 2.0)
     free[0, 100] = 0.0  # a spurious zero range in one direction
     loc = local_polygon(ANG, free, (0.0, 0.0), 0.2, p)
@@ -160,17 +159,26 @@ def test_unknown_sector_is_not_free_and_does_not_close_the_polygon() -> None:
 
 
 def test_reach_to_a_surface_bounds_the_disc_like_an_obstacle() -> None:
-    """Rays ended 0.8 m out ahead (e.g. at the foot of a plain wall the fit knows nothing about)."""
-    p = NavPolyParams(body_margin=0.0)  # the bare radius
+    """Rays ended 0.8 m out ahead (e.g. at the foot of a plain wall the fit knows nothing about):
+    the body keeps its radius and the margin from there (where the floor ends is a few cm off)."""
+    p = NavPolyParams()
     reach = np.full(360, 3.0)
     ahead = np.abs(ANG) < math.radians(30)
     reach[ahead] = 0.8
     loc = local_polygon(ANG, np.full((2, 360), 3.0), (0.0, 0.0), 0.2, p, reach)
-    assert loc.dist[180] == pytest.approx(0.6)
+    stop = 0.8 - 0.2 - p.body_margin
+    assert p.body_margin > 0 and loc.dist[180] == pytest.approx(stop)
+    bare = local_polygon(ANG, np.full((2, 360), 3.0), (0.0, 0.0), 0.2, replace(p, body_margin=0.0), reach)
+    assert bare.dist[180] == pytest.approx(0.6)
     g = np.mgrid[-1.2:1.2:0.01, -1.2:1.2:0.01].reshape(2, -1).T
     inside = points_in_star(loc, g)
     a, r = np.arctan2(g[:, 1], g[:, 0]), np.hypot(g[:, 0], g[:, 1])
-    assert not np.any(inside & (np.abs(a) < math.radians(30)) & (r > 0.6 + 0.01))
+    assert not np.any(inside & (np.abs(a) < math.radians(30)) & (r > stop + 0.01))
+    # beside the sector the disc keeps the margin too, moving past the ends at a slant
+    ends = 0.8 * np.column_stack([np.cos(ANG[ahead]), np.sin(ANG[ahead])])
+    centres = inside & (r > 0.05)
+    gap = np.linalg.norm(g[centres][:, None, :] - ends[None], axis=2).min(axis=1)
+    assert gap.min() >= 0.2 + p.body_margin - 0.02
     obst, expl = sample_points(loc, p)
     assert len(obst) == 0 and len(expl) > 0
     assert not np.any(np.abs(np.arctan2(expl[:, 1], expl[:, 0])) < math.radians(30))
@@ -178,7 +186,7 @@ def test_reach_to_a_surface_bounds_the_disc_like_an_obstacle() -> None:
 
 def test_blind_zone_extrapolation_does_not_close_the_polygon() -> None:
     """A low height's fit says 0.1 m all round, but the camera sees that height only from 0.5 m."""
-    p = NavPolyParams(body_margin=0.0)  # the bare radius
+    p = NavPolyParams()
     free = np.full((2, 360), 3.0)
     free[0] = 0.1
     closed = local_polygon(ANG, free, (0.0, 0.0), 0.2, p)
