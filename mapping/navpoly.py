@@ -84,7 +84,7 @@ class NavPolyParams:
     remember_agree: float = 0.06  # ... only where another scan's evidence ended this near [m]
     # The polygon keeps the body this much farther [m] than the radius from where the evidence ends
     # (the reach): a plain wall is seen only as the end of the floor, a few cm off, and with the bare
-    # radius a B12 drawn to one stopped with its disc on the wall's face (office explore: 6 contact ticks in one run)
+    # radius a B12 drawn to one stopped with its disc on the wall's face (office explore, contacts 0.20 m off)
     body_margin: float = 0.05
 
 
@@ -233,8 +233,10 @@ def local_polygon(
     # points beyond the cap plus the radius cannot stop a disc that goes no farther than the cap
     boundary = boundary[np.hypot(boundary[:, 0], boundary[:, 1]) < params.cap + robot_radius]
     dist = np.minimum(swept_limit(pans, boundary, robot_radius, params.cap), radial)
+    body = robot_radius + params.body_margin
+    ends = ends[np.hypot(ends[:, 0], ends[:, 1]) < params.cap + body]
     if len(ends):
-        dist = np.minimum(dist, swept_limit(pans, ends, robot_radius + params.body_margin, params.cap))
+        dist = np.minimum(dist, swept_limit(pans, ends, body, params.cap))
     if remembered is not None and len(remembered):
         # with a clearance: where a floor point met a wall, seen from farther, moved by the odometry since
         rr = robot_radius + params.remember_clearance
