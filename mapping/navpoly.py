@@ -15,7 +15,7 @@ Departures, for safety where the scene has little texture (the paper's occupancy
 navigable, wherever there is no information, and its test area was walled with camouflage cloth):
 - Evidence reach: a direction is known free only as far as some ray of the scan went (the
   farthest depth point within `reach_window` of it). Beyond, it is unknown: the polygon stops a
-  robot radius short of the reach and no exploration point is put there. A reach beyond
+  robot radius (and `body_margin`) short of the reach and no exploration point is put there. A reach beyond
   `evidence_sweep_min` also bounds the swept disc like an obstacle would; a shorter one (a sector
   with no depth point at all, or only very near ones) bounds its own direction only, since one
   such direction would otherwise close half the polygon (the disc touches a point that near in
