@@ -77,7 +77,9 @@ class NavPolyParams:
     obstacle_tol: float = 0.05  # an obstacle point needs its obstacle within the reach plus this [m]
     obstacle_before: float = 0.1  # surface points that place an obstacle point: this far before the
     obstacle_beyond: float = 0.4  # ... to this far beyond the unshrunk free range [m] (see above)
-    remember: int = 4  # evidence ends of this many earlier scans bound the swept disc (0 = off, see above)
+    # evidence ends of this many earlier scans bound the swept disc (0 = off, see above); 4 were too
+    # few for a robot turning by a wall: those scans stood too near to see its foot (office, contact)
+    remember: int = 8
     remember_range: float = 2.0  # ... those this near the scan's PTU axis [m]
     remember_margin: float = 0.05  # ... until a scan's evidence reaches this far past one [m]
     remember_clearance: float = 0.03  # ... kept this much farther from the body than a surface point [m]

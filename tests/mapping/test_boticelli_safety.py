@@ -64,3 +64,30 @@ def test_office_polygons_never_contain_obstacles() -> None:
     assert max(ours) <= 2 and sum(c > 0 for c in ours) <= 1
     assert sum(c > 0 for c in theirs) >= 3  # the case matters: textureless sectors taken as free
     assert min(areas) > 0.1  # not safe by being empty
+
+
+@pytest.mark.timeout(300)
+def test_a_robot_turning_by_a_plain_wall_remembers_where_its_foot_was_seen() -> None:
+    """An explore run's last scans before a contact (office, north wall, true poses): the robot
+    turned and edged within 0.25 m of the wall, where the camera sees neither it nor the floor at
+    its foot. The scans from farther back saw where the floor ended; with only the last 4 of them
+    remembered the last polygon let the body 0.125 m into the wall at 20 deg to it."""
+    world = load_world("config/worlds/office.yaml")
+    renderer = Renderer(world, INTR)
+    m = BoticelliMethod(BoticelliParams(stereo=StereoParams(reduce=2)), INTR)
+    rng = np.random.default_rng(0)
+    track = [(0.996, 3.93, 146.0), (0.874, 4.172, 112.6), (0.804, 4.438, 103.8), (0.665, 4.552, 140.4),
+             (0.813, 4.633, 23.9), (0.813, 4.633, 23.9), (0.648, 4.706, 160.8)]  # fmt: skip
+    g = np.mgrid[-0.2:2.0:0.01, 3.5:5.3:0.01].reshape(2, -1).T
+    occ = g[world.obstacle_at(g[:, 0], g[:, 1])]
+    for x, y, h in track:
+        pose = Pose2D(x, y, math.radians(h))
+        m.think(Look(tuple(scan_views(renderer, m, pose, INTR, rng)), pose))
+        assert m.last is not None
+        local = m.last.local
+        # the centre anywhere the polygon allows, along each direction: its clearance from the walls
+        t = np.linspace(0.0, 1.0, 12)[:, None] * local.dist[None, :]
+        a = pose.heading + local.angles[None, :]
+        c = np.column_stack([(x + t * np.cos(a)).ravel(), (y + t * np.sin(a)).ravel()])
+        gap = min(float(np.min(np.hypot(*(occ - q).T))) for q in c)
+        assert gap >= m.robot_radius - 0.05, (x, y, h, gap)
