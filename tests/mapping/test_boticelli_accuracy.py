@@ -97,7 +97,9 @@ def test_arena_accuracy_through_robotd_eval(halves: dict[int, dict[str, Any]], h
     if m["polygons_containing_obstacles"]:
         pytest.xfail(f"{m['polygons_containing_obstacles']} polygon of 10 contains an obstacle (issue 7 goal: none)")
     if m["reachable_coverage_mean"] < 0.70:
-        # Met since the stereo's uniqueness test compares refined minima (0.70 / 0.72 for the two
+        # Met once the stereo's uniqueness test compared refined minima (0.70 / 0.72 for the two
         # halves; 0.58-0.66 before, when periodic texture gave false near depths that closed
-        # polygons) but only just: a run below it is reported as an expected failure, visibly.
+        # polygons), but only just; 0.67-0.69 / 0.68-0.70 with the 5 cm body margin at the reach, 0.61 / 0.68
+        # since the polygon remembers 8 scans' evidence ends (a contact by a plain wall, issue 8).
+        # A run below it is reported as an expected failure, visibly.
         pytest.xfail(f"reachable coverage {m['reachable_coverage_mean']:.3f} < 0.70 (issue 7 goal)")
