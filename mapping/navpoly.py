@@ -109,6 +109,12 @@ def swept_limit(angles: F64, boundary: F64, radius: float, cap: float) -> F64:
     return np.clip(stop.min(axis=1, initial=np.inf), 0.0, cap)
 
 
+def _capped_sweep(angles: F64, points: F64, radius: float, cap: float) -> F64:
+    """`swept_limit` of the points (M, 2) that can stop it: those beyond the cap plus the radius
+    cannot stop a disc that goes no farther than the cap."""
+    return swept_limit(angles, points[np.hypot(points[:, 0], points[:, 1]) < cap + radius], radius, cap)
+
+
 @dataclass(frozen=True, slots=True)
 class LocalPolygon:
     """The polygon in the robot frame: distance per direction from the robot centre."""
@@ -232,19 +238,14 @@ def local_polygon(
         radial = np.maximum(reach - robot_radius - params.body_margin, 0.0)
     if surface is not None and len(surface):
         boundary = np.vstack([boundary, np.asarray(surface, dtype=np.float64).reshape(-1, 2)])
-    # points beyond the cap plus the radius cannot stop a disc that goes no farther than the cap
-    boundary = boundary[np.hypot(boundary[:, 0], boundary[:, 1]) < params.cap + robot_radius]
-    dist = np.minimum(swept_limit(pans, boundary, robot_radius, params.cap), radial)
-    body = robot_radius + params.body_margin
-    ends = ends[np.hypot(ends[:, 0], ends[:, 1]) < params.cap + body]
-    if len(ends):
-        dist = np.minimum(dist, swept_limit(pans, ends, body, params.cap))
+    dist = np.minimum(_capped_sweep(pans, boundary, robot_radius, params.cap), radial)
+    dist = np.minimum(dist, _capped_sweep(pans, ends, robot_radius + params.body_margin, params.cap))
     if remembered is not None and len(remembered):
         # with a clearance: where a floor point met a wall, seen from farther, moved by the odometry since
         rr = robot_radius + params.remember_clearance
-        ends = np.asarray(remembered, dtype=np.float64).reshape(-1, 2)
-        ends = ends[np.hypot(ends[:, 0], ends[:, 1]) < params.cap + rr]
-        dist = np.minimum(dist, swept_limit(pans, ends, rr, params.cap))
+        dist = np.minimum(
+            dist, _capped_sweep(pans, np.asarray(remembered, dtype=np.float64).reshape(-1, 2), rr, params.cap)
+        )
     surf = None if surface is None else np.asarray(surface, dtype=np.float64).reshape(-1, 2) - ptu
     return LocalPolygon(pans, dist, free, reach, (float(ptu[0]), float(ptu[1])), robot_radius, seen, surf)
 
