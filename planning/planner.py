@@ -319,12 +319,16 @@ class BoticelliPlanner:
                 # the polygon is all a camera-only robot knows to be free, and it allows no move
                 # nearer: as close as the robot can be sure of (the sonar's and obstacles' cases above)
                 return Plan(None, None, True, "goal reached (as close as the navigation polygon allows)", path, info)
-            why, best_here = "no admissible move", False
+            why, best_here, toward = "no admissible move", False, None
+            att = scene.rewards.attractors
             if len(path) >= 2:
                 why = "the polygon bounds the next move to nothing"
+                if scene.explore and len(att):
+                    k = int(np.argmin(np.hypot(att[:, 0] - path[-1, 0], att[:, 1] - path[-1, 1])))
+                    toward = (float(att[k, 0]), float(att[k, 1]))
             elif not scene.limits.blocked(here[None, :], use_polygon=False)[0]:
                 why, best_here = "staying is best (value maximum)", True
-            return Plan(None, None, False, why, path, info, best_here=best_here)
+            return Plan(None, None, False, why, path, info, best_here=best_here, blocked_toward=toward)
         heading = None
         if np.isfinite(scene.facing).any():
             # a viewpoint (a feature's, a frontier point's) the move ends at: face what it looks at

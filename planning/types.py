@@ -40,6 +40,8 @@ class Plan:
     path: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))  # greedy rollout [m]
     info: dict[str, Any] = field(default_factory=dict)  # planner diagnostics (timings, value range...)
     best_here: bool = False  # no move because the value is highest where the robot stands
+    # explore, no move: the attractor the value leads to, which no admissible move goes toward [m]
+    blocked_toward: tuple[float, float] | None = None
 
 
 class Planner(Protocol):

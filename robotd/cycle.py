@@ -61,6 +61,7 @@ BLOCK_HALF_ANGLE = math.radians(20)  # robotd.motion.follow turns on the spot be
 BARRIER_CYCLES = 10
 CONTACT_GAP = 0.02  # [m] a contact barrier this far beyond the body's front
 NO_WAY_EXPLORE = 2  # auto-mode cycles without a way to the goal before exploring for one
+BOXED_GIVE_UP = 2  # explore plans in a row with no admissible move toward an attractor: it is given up
 WALL_CLEARANCE = 0.8  # of the radius: the ways round the sonar's walls keep this from them (cells, drift)
 POLYGONS_KEPT = 200  # navigation polygons that mark where exploration points are old news
 # a frontier point is given up once this many LOOKs saw it from within FRONTIER_NEAR and the floor
@@ -153,6 +154,7 @@ class Cycle:
         if base is not None and hasattr(base, "subscribe"):
             base.subscribe(self._on_base_report)
         self._no_way = 0  # consecutive auto-mode plans with no move toward the goal
+        self._boxed = 0  # consecutive explore plans with no admissible move toward the attractor they lead to
         self.latest: dict[str, MapUpdate] = {}
         self.latest_plan: Plan | None = None
         self.cycles = 0
@@ -274,9 +276,26 @@ class Cycle:
                 here = np.array([look.pose.x, look.pose.y])
                 self.coverage.give_up(self.frontier[np.hypot(*(self.frontier - here).T) <= FRONTIER_REACH])
             if mode == "explore":
+                self._watch_boxed_in(look.pose, plan)
                 self._watch_progress(look.pose, plan)
             timings["plan"] = time.perf_counter() - t0
         return updates, plan, timings
+
+    def _watch_boxed_in(self, pose: Pose2D, plan: Plan) -> None:
+        """The attractor the value leads to where no admissible move goes is given up at the
+        `BOXED_GIVE_UP`th plan in a row that says so: standing still, the robot repeats the same scan
+        and gets the same plan (office, B12 in the corridor by the room's wall: 34 cycles still,
+        no attractor pursued for the progress watch to give up)."""
+        if plan.blocked_toward is None:
+            self._boxed = 0
+            return
+        self._boxed += 1
+        if self._boxed >= BOXED_GIVE_UP:
+            self._boxed = 0
+            self._give_up(np.array([plan.blocked_toward]))
+            self.event(
+                "explore_boxed_in", {"x": round(pose.x, 3), "y": round(pose.y, 3), "given_up": plan.blocked_toward}
+            )
 
     def _watch_progress(self, pose: Pose2D, plan: Plan) -> None:
         """A robot dithering in place and seeing nothing new gives up the attractors it pursued
@@ -285,14 +304,19 @@ class Cycle:
         stale = self.progress.add(pose.x, pose.y, self._new_cells, pursued)
         if not len(stale):
             return
-        for q in stale:
+        self._give_up(stale)
+        self.event("explore_stalled", {"x": round(pose.x, 3), "y": round(pose.y, 3), "given_up": len(stale)})
+
+    def _give_up(self, attractors: np.ndarray) -> None:
+        """These attractors (K, 2) pull no more: a frontier point through its viewpoint, a Boticelli
+        exploration point."""
+        for q in attractors:
             if len(self.frontier_views):
                 d = np.hypot(*(self.frontier_views - q).T)
                 self.coverage.give_up(self.frontier[d < 1e-6])
             if len(self.exploration):
                 self.exploration = self.exploration[np.hypot(*(self.exploration - q).T) >= 1e-6]
         self.coverage.waypoint = None
-        self.event("explore_stalled", {"x": round(pose.x, 3), "y": round(pose.y, 3), "given_up": len(stale)})
 
     def _update_frontier(self, look: Look, updates: dict[str, MapUpdate]) -> None:
         """Coverage of this LOOK's frames, then the frontier points still worth a visit."""

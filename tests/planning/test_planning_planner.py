@@ -245,7 +245,13 @@ def test_a_polygon_closed_toward_the_goal_gives_the_best_move_inside_it() -> Non
     shut = NavPolygon(Pose2D(0, 0, 0), 0.01 * np.column_stack([np.cos(a), np.sin(a)]), none, none)
     plan = BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), goal, np.zeros((0, 2)), navpoly=shut))
     assert plan.target is None and plan.reason == "the polygon bounds the next move to nothing"
-    assert not plan.reached
+    assert not plan.reached and plan.blocked_toward is None  # auto: the goal stays
+    # exploring, the plan names the attractor the value leads to (for the cycle to give up)
+    att = np.array([[3.0, 0.0], [-3.0, 2.0]])
+    plan = BoticelliPlanner().plan(
+        inp(Pose2D(0, 0, 0), None, np.zeros((0, 2)), navpoly=shut, mode="explore", exploration_points=att)
+    )
+    assert plan.target is None and plan.blocked_toward == (3.0, 0.0), plan.reason
     # ... and near the goal, that is as close as the robot can know to be safe
     near = PlannerParams(goal_blocked_reach=0.6)
     plan = BoticelliPlanner(near).plan(inp(Pose2D(0, 0, 0), (0.5, 0.0), np.zeros((0, 2)), navpoly=shut))

@@ -71,3 +71,23 @@ def test_a_stall_in_place_gives_up_the_frontier_point_behind_the_pursued_viewpoi
     assert c.coverage.tried(c.frontier).tolist() == [255, 0]  # east given up, west untouched
     assert c.exploration.shape == (0, 2)
     assert [k for k, _ in events] == ["explore_stalled"] and events[0][1]["given_up"] == 2
+
+
+def test_the_attractor_no_admissible_move_goes_toward_is_given_up_at_the_second_such_plan() -> None:
+    from planning.types import Plan
+
+    events: list[tuple[str, dict[str, object]]] = []
+    c = Cycle(load_config(None), FakeClock(), None, None, None, [], None,  # type: ignore[arg-type]
+              lambda kind, data=None, *a: events.append((kind, data or {})))  # fmt: skip
+    c.coverage._ensure(np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
+    c.frontier = np.array([[2.0, 0.0], [-2.0, 0.0]])
+    c.frontier_views = np.array([[0.5, 0.0], [-0.5, 0.0]])
+    here = Pose2D(0.0, 0.0, 0.0)
+    boxed = Plan(None, reason="the polygon bounds the next move to nothing", blocked_toward=(0.5, 0.0))
+    c._watch_boxed_in(here, boxed)
+    c._watch_boxed_in(here, Plan((0.3, 0.0)))  # a move in between: the count starts afresh
+    c._watch_boxed_in(here, boxed)
+    assert c.coverage.tried(c.frontier).tolist() == [0, 0] and not events
+    c._watch_boxed_in(here, boxed)  # the same plan again from the same scan: that point is no way on
+    assert c.coverage.tried(c.frontier).tolist() == [255, 0]
+    assert [k for k, _ in events] == ["explore_boxed_in"]
