@@ -19,7 +19,14 @@ import pytest
 
 from drivers.sim.render import Renderer
 from drivers.sim.world import load_world
-from mapping.boticelli_method import BOTICELLI_INTRINSICS, BoticelliMethod, BoticelliParams, polygon_truth, scan_views
+from mapping.boticelli_method import (
+    BOTICELLI_INTRINSICS,
+    BOTICELLI_RADIUS,
+    BoticelliMethod,
+    BoticelliParams,
+    polygon_truth,
+    scan_views,
+)
 from mapping.stereo import StereoParams
 from mapping.types import Look, Pose2D
 
@@ -66,20 +73,19 @@ def test_office_polygons_never_contain_obstacles() -> None:
     assert min(areas) > 0.1  # not safe by being empty
 
 
-@pytest.mark.timeout(300)
-def test_a_robot_turning_by_a_plain_wall_remembers_where_its_foot_was_seen() -> None:
-    """An explore run's last scans before a contact (office, north wall, true poses): the robot
-    turned and edged within 0.25 m of the wall, where the camera sees neither it nor the floor at
-    its foot. The scans from farther back saw where the floor ended; with only the last 4 of them
-    remembered the last polygon let the body 0.125 m into the wall at 20 deg to it."""
+def _worst_clearance(track: list[tuple[float, float, float]], **navpoly: float) -> float:
+    """Scans at each true pose (x, y, heading [deg]) of an explore run's track, in order: the
+    smallest clearance from the office's obstacles of a robot centre anywhere each polygon allows."""
     world = load_world("config/worlds/office.yaml")
     renderer = Renderer(world, INTR)
-    m = BoticelliMethod(BoticelliParams(stereo=StereoParams(reduce=2)), INTR)
+    base = BoticelliParams(stereo=StereoParams(reduce=2))
+    m = BoticelliMethod(dataclasses.replace(base, navpoly=dataclasses.replace(base.navpoly, **navpoly)), INTR)
     rng = np.random.default_rng(0)
-    track = [(0.996, 3.93, 146.0), (0.874, 4.172, 112.6), (0.804, 4.438, 103.8), (0.665, 4.552, 140.4),
-             (0.813, 4.633, 23.9), (0.813, 4.633, 23.9), (0.648, 4.706, 160.8)]  # fmt: skip
-    g = np.mgrid[-0.2:2.0:0.01, 3.5:5.3:0.01].reshape(2, -1).T
+    xy = np.array([(x, y) for x, y, _ in track])
+    lo, hi = xy.min(axis=0) - 1.2, xy.max(axis=0) + 1.2
+    g = np.mgrid[lo[0] : hi[0] : 0.01, lo[1] : hi[1] : 0.01].reshape(2, -1).T
     occ = g[world.obstacle_at(g[:, 0], g[:, 1])]
+    worst = np.inf
     for x, y, h in track:
         pose = Pose2D(x, y, math.radians(h))
         m.think(Look(tuple(scan_views(renderer, m, pose, INTR, rng)), pose))
@@ -89,5 +95,32 @@ def test_a_robot_turning_by_a_plain_wall_remembers_where_its_foot_was_seen() -> 
         t = np.linspace(0.0, 1.0, 12)[:, None] * local.dist[None, :]
         a = pose.heading + local.angles[None, :]
         c = np.column_stack([(x + t * np.cos(a)).ravel(), (y + t * np.sin(a)).ravel()])
-        gap = min(float(np.min(np.hypot(*(occ - q).T))) for q in c)
-        assert gap >= m.robot_radius - 0.05, (x, y, h, gap)
+        worst = min(worst, min(float(np.min(np.hypot(*(occ - q).T))) for q in c))
+    return worst
+
+
+@pytest.mark.timeout(300)
+def test_a_robot_turning_by_a_plain_wall_remembers_where_its_foot_was_seen() -> None:
+    """An explore run's last scans before a contact (office, north wall, true poses): the robot
+    turned and edged within 0.25 m of the wall, where the camera sees neither it nor the floor at
+    its foot. The scans from farther back saw where the floor ended; with only the last 4 of them
+    remembered the last polygon let the body 0.125 m into the wall at 20 deg to it."""
+    track = [(0.996, 3.93, 146.0), (0.874, 4.172, 112.6), (0.804, 4.438, 103.8), (0.665, 4.552, 140.4),
+             (0.813, 4.633, 23.9), (0.813, 4.633, 23.9), (0.648, 4.706, 160.8)]  # fmt: skip
+    gap = _worst_clearance(track)
+    assert gap >= BOTICELLI_RADIUS - 0.05, gap
+
+
+@pytest.mark.timeout(300)
+def test_a_robot_dithering_by_a_plain_wall_keeps_the_scans_that_saw_its_foot() -> None:
+    """Another explore run (office, east wall, true poses): the robot crossed the room and then
+    edged to and fro within 0.25-0.5 m of the wall for 10 scans, which saw nothing of it; the 8
+    remembered were those, and the last polygon let the body into the wall at 17 deg to it. A scan
+    from where a remembered one was taken replaces it, and the scans from the crossing stay
+    (remembering the last 8 whatever their place, the last polygon's clearance was 0.003 m here)."""
+    track = [(3.725, 3.323, 10.0), (3.979, 3.416, 23.3), (4.241, 3.523, 26.4), (4.394, 3.618, 35.6),
+             (4.43, 3.552, -62.0), (4.516, 3.704, 66.5), (4.555, 3.779, 62.8), (4.655, 3.523, -75.6),
+             (4.655, 3.523, -75.6), (4.68, 3.427, -70.9), (4.68, 3.427, -70.9), (4.695, 3.497, 83.4)]  # fmt: skip
+    gap = _worst_clearance(track)
+    print(f"\nworst clearance {gap:.3f} m")
+    assert gap >= BOTICELLI_RADIUS - 0.05, gap
