@@ -26,6 +26,18 @@ def _update(x: float, obstacles: list[tuple[float, float]], unseen_within: float
     return MapUpdate(navpoly=nav)
 
 
+def _exploring() -> tuple[Cycle, list[tuple[str, dict[str, object]]]]:
+    """A cycle with two frontier points (2, 0) and (-2, 0), looked at from (0.5, 0) and (-0.5, 0),
+    and the events it sends."""
+    events: list[tuple[str, dict[str, object]]] = []
+    c = Cycle(load_config(None), FakeClock(), None, None, None, [], None,  # type: ignore[arg-type]
+              lambda kind, data=None, *a: events.append((kind, data or {})))  # fmt: skip
+    c.coverage._ensure(np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
+    c.frontier = np.array([[2.0, 0.0], [-2.0, 0.0]])
+    c.frontier_views = np.array([[0.5, 0.0], [-0.5, 0.0]])  # where each is looked at from
+    return c, events
+
+
 def test_points_accumulate_and_a_later_polygon_clears_what_it_saw_free() -> None:
     c = _cycle()
     c._accumulate({"boticelli": _update(0.0, [(1.3, 0.0), (0.0, 1.3)])})
@@ -57,12 +69,7 @@ def test_exploration_points_an_earlier_polygon_covers_are_not_new() -> None:
 def test_a_stall_in_place_gives_up_the_frontier_point_behind_the_pursued_viewpoint() -> None:
     from planning.types import Plan
 
-    events: list[tuple[str, dict[str, object]]] = []
-    c = Cycle(load_config(None), FakeClock(), None, None, None, [], None,  # type: ignore[arg-type]
-              lambda kind, data=None, *a: events.append((kind, data or {})))  # fmt: skip
-    c.coverage._ensure(np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
-    c.frontier = np.array([[2.0, 0.0], [-2.0, 0.0]])
-    c.frontier_views = np.array([[0.5, 0.0], [-0.5, 0.0]])  # where each is looked at from
+    c, events = _exploring()
     c.exploration = np.array([[0.0, 2.0]])
     c._new_cells = 0
     for k in range(8):  # to and fro, pursuing the east viewpoint and the exploration point
@@ -76,12 +83,7 @@ def test_a_stall_in_place_gives_up_the_frontier_point_behind_the_pursued_viewpoi
 def test_the_attractor_no_admissible_move_goes_toward_is_given_up_at_the_second_such_plan() -> None:
     from planning.types import Plan
 
-    events: list[tuple[str, dict[str, object]]] = []
-    c = Cycle(load_config(None), FakeClock(), None, None, None, [], None,  # type: ignore[arg-type]
-              lambda kind, data=None, *a: events.append((kind, data or {})))  # fmt: skip
-    c.coverage._ensure(np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
-    c.frontier = np.array([[2.0, 0.0], [-2.0, 0.0]])
-    c.frontier_views = np.array([[0.5, 0.0], [-0.5, 0.0]])
+    c, events = _exploring()
     here = Pose2D(0.0, 0.0, 0.0)
     boxed = Plan(None, reason="the polygon bounds the next move to nothing", blocked_toward=(0.5, 0.0))
     c._watch_boxed_in(here, boxed)
