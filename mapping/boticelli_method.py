@@ -70,6 +70,7 @@ F64 = NDArray[np.float64]
 BOTICELLI_MOUNT = CameraMount(x=0.0, y=0.0, z=0.75, arm=(0.21, 0.0, 0.0))
 BOTICELLI_INTRINSICS = Intrinsics.from_fov(640, 480, math.radians(50.0))  # capture resolution
 BOTICELLI_RADIUS = 0.2  # [m]
+STILL = 0.02  # [m] a scan this near the last one's place was taken standing still
 PTU46_PAN_LIMIT = math.radians(158.9)  # +-3090 positions x 185.1428 arc-seconds
 
 
@@ -200,6 +201,7 @@ class BoticelliMethod:
         self._work: _ScanWork | None = None  # the scan `prepare` is integrating
         self._reverse = False  # direction of the next scan
         self._scans: list[tuple[F64, F64]] = []  # remembered scans: (position, evidence ends), odometry frame
+        self._still = 0  # scans in a row from where the one before was taken
 
     def _on_grid(self, a: F64) -> F64:
         step = self.params.head_step
@@ -340,6 +342,13 @@ class BoticelliMethod:
             remembered = self.remembered(look.pose, angles, reach, ends)
             nav = p.navpoly
             where = np.array([look.pose.x, look.pose.y])
+            # a robot that stood still for `remember` scans forgets the others, as it did when scans were
+            # remembered by count: an old end in its blind zone it cannot see past held it still for good
+            # (cluttered, open floor: 55 cycles boxed in)
+            still = bool(self._scans) and math.dist(self._scans[-1][0], where) <= STILL
+            self._still = self._still + 1 if still else 0
+            if self._still >= nav.remember:
+                self._scans, self._still = [], 0
             self._scans = remember_scan(
                 self._scans, where, to_odometry(look.pose, ends), nav.remember, nav.remember_spacing
             )
