@@ -293,9 +293,8 @@ class Cycle:
         if self._boxed >= BOXED_GIVE_UP:
             self._boxed = 0
             self._give_up(np.array([plan.blocked_toward]))
-            self.event(
-                "explore_boxed_in", {"x": round(pose.x, 3), "y": round(pose.y, 3), "given_up": plan.blocked_toward}
-            )
+            toward = [round(v, 3) for v in plan.blocked_toward]
+            self.event("explore_boxed_in", {"x": round(pose.x, 3), "y": round(pose.y, 3), "toward": toward})
 
     def _watch_progress(self, pose: Pose2D, plan: Plan) -> None:
         """A robot dithering in place and seeing nothing new gives up the attractors it pursued

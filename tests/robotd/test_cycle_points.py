@@ -92,4 +92,4 @@ def test_the_attractor_no_admissible_move_goes_toward_is_given_up_at_the_second_
     assert c.coverage.tried(c.frontier).tolist() == [0, 0] and not events
     c._watch_boxed_in(here, boxed)  # the same plan again from the same scan: that point is no way on
     assert c.coverage.tried(c.frontier).tolist() == [255, 0]
-    assert [k for k, _ in events] == ["explore_boxed_in"]
+    assert [k for k, _ in events] == ["explore_boxed_in"] and events[0][1]["toward"] == [0.5, 0.0]
