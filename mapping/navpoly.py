@@ -28,6 +28,9 @@ navigable, wherever there is no information, and its test area was walled with c
   wall: the evidence ends of the last `remember` scans (odometry frame) bound the swept disc as
   well (with `remember_clearance`), where two scans' ends agree (`remember_agree`; a lone end is
   a sparse patch of floor more often than a wall), until a scan sees `remember_margin` past one.
+  The scans are remembered by place: one taken within `remember_spacing` of a remembered one
+  replaces it (`remember_scan`), so a robot edging to and fro by a wall keeps the scans from
+  farther back that saw the wall's foot.
 - Blind zone: at each height the camera cannot see nearer than a known distance (`blind`); the
   fit there is extrapolation, so a free range shorter than that is taken as that distance.
 - Surface points: registered depth points at obstacle heights, where two or more agree, bound the
@@ -84,6 +87,9 @@ class NavPolyParams:
     remember_margin: float = 0.05  # ... until a scan's evidence reaches this far past one [m]
     remember_clearance: float = 0.03  # ... kept this much farther from the body than a surface point [m]
     remember_agree: float = 0.06  # ... only where another scan's evidence ended this near [m]
+    # ... and a scan taken this near [m] where a remembered one was replaces it: a robot dithering by a
+    # plain wall pushed out the scans from farther back, the only ones that saw its foot (office, contact)
+    remember_spacing: float = 0.15
     # The polygon keeps the body this much farther [m] than the radius from where the evidence ends
     # (the reach): a plain wall is seen only as the end of the floor, a few cm off, and with the bare
     # radius a B12 drawn to one stopped with its disc on the wall's face (office explore, contacts 0.20 m off)
@@ -256,6 +262,23 @@ def evidence_ends(angles: F64, reach: F64, ptu: tuple[float, float], radius: flo
     r = np.asarray(reach, dtype=np.float64)
     sel = (r > radius) & (r < params.remember_range)
     return np.asarray(ptu) + r[sel, None] * np.column_stack([np.cos(angles[sel]), np.sin(angles[sel])])
+
+
+def remember_scan(
+    scans: list[tuple[F64, F64]], where: F64, ends: F64, keep: int, spacing: float
+) -> list[tuple[F64, F64]]:
+    """The remembered scans (position (2,), evidence ends (M, 2), both odometry frame; oldest first)
+    with this one added: it replaces the nearest one taken within `spacing` [m] of `where`, and the
+    oldest go beyond `keep`. A scan from the same place sees the same floor ends; by count alone, a
+    robot edging to and fro by a wall forgot the scans from farther back that saw the wall's foot."""
+    out = list(scans)
+    if out:
+        d = [math.dist(w, where) for w, _ in out]
+        k = int(np.argmin(d))
+        if d[k] <= spacing:
+            del out[k]
+    out.append((np.asarray(where, dtype=np.float64), np.asarray(ends, dtype=np.float64)))
+    return out[-keep:] if keep > 0 else []
 
 
 def agreed_ends(groups: list[F64], current: F64, near: float, agree: float) -> F64:

@@ -260,16 +260,12 @@ class Cycle:
         plan = None
         if self.planner is not None and mode in ("auto", "explore"):
             t0 = time.perf_counter()
-            plan = self.planner.plan(self._plan_input(look.pose, mode, updates))
-            if mode == "auto" and self.goal is not None and plan.target is None and not plan.reached:
-                # what is known holds no way to the goal: explore for one (the goal stays)
-                self._no_way += 1
-                if self._no_way >= NO_WAY_EXPLORE:
-                    alt = self.planner.plan(self._plan_input(look.pose, "explore", updates))
-                    if alt.target is not None:
-                        plan = dataclasses.replace(alt, reason=f"no way to the goal ({plan.reason}): exploring")
-            elif plan.target is not None:
-                self._no_way = 0
+            planner = self.planner
+            plan = planner.plan(self._plan_input(look.pose, mode, updates))
+            if mode == "auto":
+                plan = self._way_to_goal(
+                    look.pose, plan, lambda: planner.plan(self._plan_input(look.pose, "explore", updates))
+                )
             if mode == "explore" and plan.target is None and plan.best_here:
                 # the value leads nowhere but here: the frontier points at the robot are no way on
                 # (a forward camera standing on one never sees past it: corridor, edges, 100 cycles still)
@@ -280,6 +276,25 @@ class Cycle:
                 self._watch_progress(look.pose, plan)
             timings["plan"] = time.perf_counter() - t0
         return updates, plan, timings
+
+    def _way_to_goal(self, pose: Pose2D, plan: Plan, explore: Callable[[], Plan]) -> Plan:
+        """An auto-mode plan, or, from the `NO_WAY_EXPLORE`th in a row with no move toward the goal,
+        an `explore` plan that looks for a way (the goal stays)."""
+        if self.goal is None or plan.reached:
+            return plan
+        if plan.target is not None:
+            self._no_way = self._boxed = 0
+            return plan
+        self._no_way += 1
+        if self._no_way < NO_WAY_EXPLORE:
+            return plan
+        alt = explore()
+        # an attractor the exploring cannot move toward either is given up, as in explore mode
+        # (cluttered, B12 by a partition its polygon remembered: 55 cycles still)
+        self._watch_boxed_in(pose, alt)
+        if alt.target is None:
+            return plan
+        return dataclasses.replace(alt, reason=f"no way to the goal ({plan.reason}): exploring")
 
     def _watch_boxed_in(self, pose: Pose2D, plan: Plan) -> None:
         """The attractor the value leads to where no admissible move goes is given up at the

@@ -93,3 +93,34 @@ def test_the_attractor_no_admissible_move_goes_toward_is_given_up_at_the_second_
     c._watch_boxed_in(here, boxed)  # the same plan again from the same scan: that point is no way on
     assert c.coverage.tried(c.frontier).tolist() == [255, 0]
     assert [k for k, _ in events] == ["explore_boxed_in"] and events[0][1]["toward"] == [0.5, 0.0]
+
+
+def test_going_to_a_goal_the_robot_explores_for_a_way_and_gives_up_what_it_cannot_move_toward() -> None:
+    """Auto mode: from the second plan in a row with no move toward the goal the robot explores; an
+    attractor the exploring cannot move toward either is given up as in explore mode (cluttered, by a
+    partition its polygon remembered: 55 cycles boxed in)."""
+    from planning.types import Plan
+
+    c, events = _exploring()
+    c.set_goal(5.0, 0.0)
+    here = Pose2D(0.0, 0.0, 0.0)
+    no_way = Plan(None, reason="the polygon bounds the next move to nothing")
+    explored: list[Plan] = []
+
+    def explore(plan: Plan) -> Plan:
+        explored.append(plan)
+        return plan
+
+    boxed = Plan(None, reason="the polygon bounds the next move to nothing", blocked_toward=(0.5, 0.0))
+    assert c._way_to_goal(here, no_way, lambda: explore(boxed)) is no_way and not explored
+    assert c._way_to_goal(here, no_way, lambda: explore(boxed)) is no_way and len(explored) == 1
+    assert c.coverage.tried(c.frontier).tolist() == [0, 0]
+    assert c._way_to_goal(here, no_way, lambda: explore(boxed)) is no_way
+    assert c.coverage.tried(c.frontier).tolist() == [255, 0]  # the east point is no way on
+    assert [k for k, _ in events if k.startswith("explore")] == ["explore_boxed_in"]
+    way = c._way_to_goal(here, no_way, lambda: explore(Plan((-0.3, 0.0), reason="to a frontier")))
+    assert way.target == (-0.3, 0.0) and way.reason.startswith("no way to the goal")
+    # a move toward the goal: the count starts afresh
+    toward = Plan((0.3, 0.0), reason="toward the goal")
+    assert c._way_to_goal(here, toward, lambda: explore(boxed)) is toward and len(explored) == 3
+    assert c._way_to_goal(here, no_way, lambda: explore(boxed)) is no_way and len(explored) == 3
