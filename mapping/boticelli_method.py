@@ -41,6 +41,7 @@ from mapping.navpoly import (
     NavPolyParams,
     agreed_ends,
     evidence_ends,
+    floor_ends,
     horizontal,
     kept_ends,
     local_polygon,
@@ -344,7 +345,8 @@ class BoticelliMethod:
                 self._scans, where, to_odometry(look.pose, ends), nav.remember, nav.remember_spacing
             )
         local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface, remembered)
-        navpoly = nav_polygon(look.pose, local, p.navpoly, float(np.max(blind)) if blind is not None else 0.0)
+        unseen = float(np.max(blind)) if blind is not None else 0.0
+        navpoly = nav_polygon(look.pose, local, p.navpoly, unseen, remembered)
         t3 = time.perf_counter()
         # this THINK's share (the pairs `prepare` integrated during the LOOK are in the metrics)
         stereo_now = work.stereo_s - stereo0
@@ -370,7 +372,8 @@ class BoticelliMethod:
         depth_points = [
             DepthPoint(float(q[0]), float(q[1]), float(q[2]), float(e)) for q, e in zip(points, evidence, strict=True)
         ]
-        return MapUpdate(depth_points=depth_points, navpoly=navpoly, metrics=metrics, timings=timings)
+        ends = np.zeros((0, 2)) if reach is None else to_odometry(look.pose, floor_ends(angles, reach, ptu_xy))
+        return MapUpdate(depth_points=depth_points, navpoly=navpoly, floor_ends=ends, metrics=metrics, timings=timings)
 
     def reach(self, frame: ScanFrame, points: F64, angles: F64) -> F64 | None:
         """How far the scan's rays went near each direction (horizontal, from the PTU axis) [m]

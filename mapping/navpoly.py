@@ -30,7 +30,9 @@ navigable, wherever there is no information, and its test area was walled with c
   a sparse patch of floor more often than a wall), until a scan sees `remember_margin` past one.
   The scans are remembered by place: one taken within `remember_spacing` of a remembered one
   replaces it (`remember_scan`), so a robot edging to and fro by a wall keeps the scans from
-  farther back that saw the wall's foot.
+  farther back that saw the wall's foot. The remembered ends are obstacle points as well, so the
+  value function has a cone where the wall is (the paper's walls were textured and gave depth) and
+  the cycle keeps them, with their hard clearance, until a polygon sees the floor there.
 - Blind zone: at each height the camera cannot see nearer than a known distance (`blind`); the
   fit there is extrapolation, so a free range shorter than that is taken as that distance.
 - Surface points: registered depth points at obstacle heights, where two or more agree, bound the
@@ -90,6 +92,10 @@ class NavPolyParams:
     # ... and a scan taken this near [m] where a remembered one was replaces it: a robot dithering by a
     # plain wall pushed out the scans from farther back, the only ones that saw its foot (office, contact)
     remember_spacing: float = 0.15
+    # ... and are obstacle points too, one per cell of this size [m] (0 = not): the value function
+    # had no cone at a plain wall or a vertically striped one (no depth from the vertical baseline)
+    # and led into it, boxed in by the polygon (cluttered, B12 by the partition: 47 cycles still)
+    wall_spacing: float = 0.07
     # The polygon keeps the body this much farther [m] than the radius from where the evidence ends
     # (the reach): a plain wall is seen only as the end of the floor, a few cm off, and with the bare
     # radius a B12 drawn to one stopped with its disc on the wall's face (office explore, contacts 0.20 m off)
@@ -264,6 +270,13 @@ def evidence_ends(angles: F64, reach: F64, ptu: tuple[float, float], radius: flo
     return np.asarray(ptu) + r[sel, None] * np.column_stack([np.cos(angles[sel]), np.sin(angles[sel])])
 
 
+def floor_ends(angles: F64, reach: F64, ptu: tuple[float, float], near: float = 0.1) -> F64:
+    """Where this scan's evidence ends in every direction (robot frame, (A, 2)), at least `near` [m]
+    from the PTU axis (a direction with no evidence at all: nothing beyond the camera is seen)."""
+    r = np.maximum(np.asarray(reach, dtype=np.float64), near)
+    return np.asarray(ptu) + r[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])
+
+
 def remember_scan(
     scans: list[tuple[F64, F64]], where: F64, ends: F64, keep: int, spacing: float
 ) -> list[tuple[F64, F64]]:
@@ -389,12 +402,25 @@ def to_odometry(pose: Pose2D, pts: F64) -> F64:
     return np.column_stack([pose.x + c * pts[:, 0] - s * pts[:, 1], pose.y + s * pts[:, 0] + c * pts[:, 1]])
 
 
-def nav_polygon(pose: Pose2D, local: LocalPolygon, params: NavPolyParams, unseen_within: float = 0.0) -> NavPolygon:
+def nav_polygon(
+    pose: Pose2D, local: LocalPolygon, params: NavPolyParams, unseen_within: float = 0.0, walls: F64 | None = None
+) -> NavPolygon:
     """The `NavPolygon` in the odometry frame (obstacle points at the obstacles, unshrunk);
-    `unseen_within` [m]: the camera's blind zone around the robot."""
+    `unseen_within` [m]: the camera's blind zone around the robot; `walls` (M, 2, robot frame): the
+    remembered evidence ends, obstacle points too (`wall_spacing` apart, see the module notes)."""
     verts = np.column_stack([local.dist * np.cos(local.angles), local.dist * np.sin(local.angles)])
     obst, expl = sample_points(local, params)
+    if walls is not None and len(walls) and params.wall_spacing > 0:
+        obst = np.vstack([obst, thin_cells(np.asarray(walls, dtype=np.float64).reshape(-1, 2), params.wall_spacing)])
     return NavPolygon(pose, to_odometry(pose, verts), to_odometry(pose, obst), to_odometry(pose, expl), unseen_within)
+
+
+def thin_cells(p: F64, spacing: float) -> F64:
+    """One point (the first) per `spacing`-sized square cell."""
+    if len(p) < 2:
+        return p
+    _, idx = np.unique(np.floor(p / spacing).astype(np.int64), axis=0, return_index=True)
+    return p[np.sort(idx)]
 
 
 def points_in_star(local: LocalPolygon, pts: F64) -> NDArray[np.bool_]:

@@ -124,6 +124,10 @@ class MapUpdate:
     features: list[Feature] = field(default_factory=list)
     depth_points: list[DepthPoint] = field(default_factory=list)
     navpoly: NavPolygon | None = None
+    # Where this scan's evidence ended on each bearing it looked along (odometry frame, (K, 2)): the
+    # camera saw no floor beyond there, whatever the camera model says (a plain wall shows nothing
+    # but the end of the floor at its foot). Bounds the floor the cycle counts as seen; empty = none.
+    floor_ends: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
     metrics: dict[str, Any] = field(default_factory=dict)  # the method's own diagnostics
     timings: dict[str, float] = field(default_factory=dict)  # [s] per stage
 

@@ -22,6 +22,13 @@ the boxes, and walls across open floor hid it from the camera); they hide the fl
 from later frames, and `targets` weakens the pull of the frontier points behind them and adds a
 waypoint on the way round the walls to the nearest of those.
 
+The Boticelli method says where its evidence of the floor ended on every bearing it looked along
+(`MapUpdate.floor_ends`: a plain wall shows nothing but the end of the floor at its foot); those
+ends bound the floor a LOOK counts as seen like obstacles do. A B12 has no sonar, and by the camera
+model alone it counted the floor up to 3 m behind the office's plain walls as seen: its frontier
+lay outside the room, and the robot rarely left by the door. A bearing whose evidence gave out on
+open floor is counted only as far as it went: seen again from nearer, later.
+
 A camera sees the floor only in a band in front of it (`floor_band`: a level camera at 0.5 m
 nothing nearer than 1.2 m), so a robot standing on a frontier point does not see past it: the
 floor just beyond stays in its blind zone (corridor, edge camera: explore ended with the floor

@@ -349,7 +349,9 @@ class Cycle:
         self.coverage.add_walls(self.sonar_grid.occupied_points(x, y, SONAR_OBSTACLE_RANGE),
                                 self.sonar_grid.free_points(x, y, SONAR_OBSTACLE_RANGE))  # fmt: skip
         frames = [(v.camera_pose(), v.intrinsics) for v in look.views]
-        self._new_cells = self.coverage.add_look(frames, obstacles, FRONTIER_NEAR)
+        # the floor beyond where a method's evidence ended was not seen (a plain wall hides it)
+        ends = [u.floor_ends for u in updates.values() if len(u.floor_ends)]
+        self._new_cells = self.coverage.add_look(frames, np.vstack([obstacles, *ends]), FRONTIER_NEAR)
         pts = self.coverage.frontier(obstacles, self.cfg.robot.radius)
         self.frontier = pts[self.coverage.tried(pts) < FRONTIER_GIVE_UP]
         self.frontier_views, self.frontier_headings = self.frontier, np.full(len(self.frontier), np.nan)
