@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -48,7 +49,6 @@ from mapping.navpoly import (
     nav_polygon,
     points_in_star,
     ray_reach,
-    remember_scan,
     swept_limit,
     to_odometry,
 )
@@ -200,7 +200,7 @@ class BoticelliMethod:
         self.last: BoticelliScan | None = None
         self._work: _ScanWork | None = None  # the scan `prepare` is integrating
         self._reverse = False  # direction of the next scan
-        self._scans: list[tuple[F64, F64]] = []  # remembered scans: (position, evidence ends), odometry frame
+        self._ends: deque[F64] = deque(maxlen=max(1, self.params.navpoly.remember))  # odometry frame
 
     def _on_grid(self, a: F64) -> F64:
         step = self.params.head_step
@@ -339,14 +339,9 @@ class BoticelliMethod:
         if reach is not None and p.navpoly.remember > 0:
             ends = evidence_ends(angles, reach, ptu_xy, self.robot_radius, p.navpoly)
             remembered = self.remembered(look.pose, angles, reach, ends)
-            nav = p.navpoly
-            where = np.array([look.pose.x, look.pose.y])
-            self._scans = remember_scan(
-                self._scans, where, to_odometry(look.pose, ends), nav.remember, nav.remember_spacing
-            )
+            self._ends.append(to_odometry(look.pose, ends))
         local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface, remembered)
-        unseen = float(np.max(blind)) if blind is not None else 0.0
-        navpoly = nav_polygon(look.pose, local, p.navpoly, unseen, remembered)
+        navpoly = nav_polygon(look.pose, local, p.navpoly, float(np.max(blind)) if blind is not None else 0.0)
         t3 = time.perf_counter()
         # this THINK's share (the pairs `prepare` integrated during the LOOK are in the metrics)
         stereo_now = work.stereo_s - stereo0
@@ -390,10 +385,10 @@ class BoticelliMethod:
     def remembered(self, pose: Pose2D, angles: F64, reach: F64, now: F64) -> F64 | None:
         """The earlier scans' evidence ends (robot frame) that another scan's (or this scan's ends
         `now`) agree on and this scan does not see past (`agreed_ends`, `kept_ends`)."""
-        if not self._scans:
+        if not self._ends:
             return None
         nav, ptu = self.params.navpoly, (self.mount.x, self.mount.y)
-        groups = [local_to_robot(pose, e) for _, e in self._scans]
+        groups = [local_to_robot(pose, e) for e in self._ends]
         ends = agreed_ends(groups, now, nav.cap + self.robot_radius + nav.remember_clearance, nav.remember_agree)
         return kept_ends(ends, angles, reach, ptu, self.robot_radius, nav)
 

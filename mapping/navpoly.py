@@ -28,11 +28,6 @@ navigable, wherever there is no information, and its test area was walled with c
   wall: the evidence ends of the last `remember` scans (odometry frame) bound the swept disc as
   well (with `remember_clearance`), where two scans' ends agree (`remember_agree`; a lone end is
   a sparse patch of floor more often than a wall), until a scan sees `remember_margin` past one.
-  The scans are remembered by place: one taken within `remember_spacing` of a remembered one
-  replaces it (`remember_scan`), so a robot edging to and fro by a wall keeps the scans from
-  farther back that saw the wall's foot. The remembered ends are obstacle points as well, so the
-  value function has a cone where the wall is (the paper's walls were textured and gave depth) and
-  the cycle keeps them, with their hard clearance, until a polygon sees the floor there.
 - Blind zone: at each height the camera cannot see nearer than a known distance (`blind`); the
   fit there is extrapolation, so a free range shorter than that is taken as that distance.
 - Surface points: registered depth points at obstacle heights, where two or more agree, bound the
@@ -83,19 +78,15 @@ class NavPolyParams:
     obstacle_before: float = 0.1  # surface points that place an obstacle point: this far before the
     obstacle_beyond: float = 0.4  # ... to this far beyond the unshrunk free range [m] (see above)
     # evidence ends of this many earlier scans bound the swept disc (0 = off, see above); 4 were too
-    # few for a robot turning by a wall: those scans stood too near to see its foot (office, contact)
-    remember: int = 8
+    # few for a robot turning by a wall: those scans stood too near to see its foot (office, contact),
+    # and 8 for one edging to and fro by a wall for 10 scans (office explore, contact; replayed in
+    # tests/mapping/test_boticelli_safety.py). Remembered by place instead, a robot standing still
+    # kept an old end for good and was boxed in on open floor (cluttered goal, 55 cycles).
+    remember: int = 16
     remember_range: float = 2.0  # ... those this near the scan's PTU axis [m]
     remember_margin: float = 0.05  # ... until a scan's evidence reaches this far past one [m]
     remember_clearance: float = 0.03  # ... kept this much farther from the body than a surface point [m]
     remember_agree: float = 0.06  # ... only where another scan's evidence ended this near [m]
-    # ... and a scan taken this near [m] where a remembered one was replaces it: a robot dithering by a
-    # plain wall pushed out the scans from farther back, the only ones that saw its foot (office, contact)
-    remember_spacing: float = 0.15
-    # ... and are obstacle points too, one per cell of this size [m] (0 = not): the value function
-    # had no cone at a plain wall or a vertically striped one (no depth from the vertical baseline)
-    # and led into it, boxed in by the polygon (cluttered, B12 by the partition: 47 cycles still)
-    wall_spacing: float = 0.07
     # The polygon keeps the body this much farther [m] than the radius from where the evidence ends
     # (the reach): a plain wall is seen only as the end of the floor, a few cm off, and with the bare
     # radius a B12 drawn to one stopped with its disc on the wall's face (office explore, contacts 0.20 m off)
@@ -277,23 +268,6 @@ def floor_ends(angles: F64, reach: F64, ptu: tuple[float, float], near: float = 
     return np.asarray(ptu) + r[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])
 
 
-def remember_scan(
-    scans: list[tuple[F64, F64]], where: F64, ends: F64, keep: int, spacing: float
-) -> list[tuple[F64, F64]]:
-    """The remembered scans (position (2,), evidence ends (M, 2), both odometry frame; oldest first)
-    with this one added: it replaces the nearest one taken within `spacing` [m] of `where`, and the
-    oldest go beyond `keep`. A scan from the same place sees the same floor ends; by count alone, a
-    robot edging to and fro by a wall forgot the scans from farther back that saw the wall's foot."""
-    out = list(scans)
-    if out:
-        d = [math.dist(w, where) for w, _ in out]
-        k = int(np.argmin(d))
-        if d[k] <= spacing:
-            del out[k]
-    out.append((np.asarray(where, dtype=np.float64), np.asarray(ends, dtype=np.float64)))
-    return out[-keep:] if keep > 0 else []
-
-
 def agreed_ends(groups: list[F64], current: F64, near: float, agree: float) -> F64:
     """The ends of earlier scans (`groups`, robot frame (M_k, 2) each) within `near` [m] of the robot
     that an end of another scan (another group or this scan's `current`) lies within `agree` [m]
@@ -402,25 +376,12 @@ def to_odometry(pose: Pose2D, pts: F64) -> F64:
     return np.column_stack([pose.x + c * pts[:, 0] - s * pts[:, 1], pose.y + s * pts[:, 0] + c * pts[:, 1]])
 
 
-def nav_polygon(
-    pose: Pose2D, local: LocalPolygon, params: NavPolyParams, unseen_within: float = 0.0, walls: F64 | None = None
-) -> NavPolygon:
+def nav_polygon(pose: Pose2D, local: LocalPolygon, params: NavPolyParams, unseen_within: float = 0.0) -> NavPolygon:
     """The `NavPolygon` in the odometry frame (obstacle points at the obstacles, unshrunk);
-    `unseen_within` [m]: the camera's blind zone around the robot; `walls` (M, 2, robot frame): the
-    remembered evidence ends, obstacle points too (`wall_spacing` apart, see the module notes)."""
+    `unseen_within` [m]: the camera's blind zone around the robot."""
     verts = np.column_stack([local.dist * np.cos(local.angles), local.dist * np.sin(local.angles)])
     obst, expl = sample_points(local, params)
-    if walls is not None and len(walls) and params.wall_spacing > 0:
-        obst = np.vstack([obst, thin_cells(np.asarray(walls, dtype=np.float64).reshape(-1, 2), params.wall_spacing)])
     return NavPolygon(pose, to_odometry(pose, verts), to_odometry(pose, obst), to_odometry(pose, expl), unseen_within)
-
-
-def thin_cells(p: F64, spacing: float) -> F64:
-    """One point (the first) per `spacing`-sized square cell."""
-    if len(p) < 2:
-        return p
-    _, idx = np.unique(np.floor(p / spacing).astype(np.int64), axis=0, return_index=True)
-    return p[np.sort(idx)]
 
 
 def points_in_star(local: LocalPolygon, pts: F64) -> NDArray[np.bool_]:

@@ -30,9 +30,7 @@ class PolicyParams:
     lookahead: float = 0.1  # [m] length of one greedy move
     rollout_length: float = 1.5  # [m] the path shown with a plan
     check_spacing: float = 0.02  # [m] points tested along a move
-    # [m] shorter targets are not worth a move, and the motion's 3 cm arrival tolerance takes them
-    # as reached at once: with 2 cm, a robot standing still got the same 2.5 cm target 47 cycles running
-    min_step: float = 0.04
+    min_step: float = 0.02  # [m] shorter targets are not worth a move
     min_gain: float = 1e-9  # a move must beat staying by this much
 
     def __post_init__(self) -> None:

@@ -22,7 +22,6 @@ from mapping.navpoly import (
     nav_polygon,
     points_in_star,
     ray_reach,
-    remember_scan,
     sample_points,
     seen_free,
     swept_limit,
@@ -306,19 +305,3 @@ def test_only_evidence_ends_another_scan_agrees_on_are_remembered() -> None:
     # this scan's own ends support earlier ones, but are not returned (they bound the disc already)
     kept = agreed_ends([older], wall[1::2], near=1.5, agree=0.06)
     assert len(kept) == 11 and np.all(kept[:, 1] == -0.4)
-
-
-def test_a_scan_from_where_a_remembered_one_was_taken_replaces_it() -> None:
-    ends = [np.full((3, 2), float(k)) for k in range(4)]
-    scans: list[tuple[np.ndarray, np.ndarray]] = []
-    for k, where in enumerate([(0.0, 0.0), (1.0, 0.0), (2.0, 0.0)]):
-        scans = remember_scan(scans, np.array(where), ends[k], keep=3, spacing=0.15)
-    # edging to and fro by (1, 0): the scans from (0, 0) and (2, 0) stay
-    for where in [(1.1, 0.0), (1.0, 0.05), (1.05, 0.1)]:
-        scans = remember_scan(scans, np.array(where), ends[3], keep=3, spacing=0.15)
-    assert [tuple(w) for w, _ in scans] == [(0.0, 0.0), (2.0, 0.0), (1.05, 0.1)]
-    assert scans[-1][1][0, 0] == 3.0
-    # a scan from a new place: the oldest goes
-    scans = remember_scan(scans, np.array([3.0, 0.0]), ends[0], keep=3, spacing=0.15)
-    assert [tuple(w) for w, _ in scans] == [(2.0, 0.0), (1.05, 0.1), (3.0, 0.0)]
-    assert remember_scan(scans, np.array([5.0, 0.0]), ends[0], keep=0, spacing=0.15) == []
