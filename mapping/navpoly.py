@@ -78,11 +78,11 @@ class NavPolyParams:
     obstacle_before: float = 0.1  # surface points that place an obstacle point: this far before the
     obstacle_beyond: float = 0.4  # ... to this far beyond the unshrunk free range [m] (see above)
     # evidence ends of this many earlier scans bound the swept disc (0 = off, see above); 4 were too
-    # few for a robot turning by a wall: those scans stood too near to see its foot (office, contact),
-    # and 8 for one edging to and fro by a wall for 10 scans (office explore, contact; replayed in
-    # tests/mapping/test_boticelli_safety.py). Remembered by place instead, a robot standing still
-    # kept an old end for good and was boxed in on open floor (cluttered goal, 55 cycles).
-    remember: int = 16
+    # few for a robot turning by a wall: those scans stood too near to see its foot (office, contact).
+    # 8 are too few for one edging to and fro by a wall for 10 scans (office explore, contact; the
+    # strict xfail in tests/mapping/test_boticelli_safety.py), but 16 (or 8 by place) held a B12
+    # seeking the goal boxed in by the cluttered world's partition far longer (1 of 4 in 80 cycles)
+    remember: int = 8
     remember_range: float = 2.0  # ... those this near the scan's PTU axis [m]
     remember_margin: float = 0.05  # ... until a scan's evidence reaches this far past one [m]
     remember_clearance: float = 0.03  # ... kept this much farther from the body than a surface point [m]
