@@ -280,7 +280,7 @@ class BoticelliPlanner:
                 return math.hypot(q[0] - gx, q[1] - gy) <= tol
 
         path = rollout(value, reward, adm_path, here, p.policy, p.gamma, stop)
-        target = choose_target(path, adm_step, inp.max_step, p.policy.min_step)
+        target = choose_target(path, adm_step, inp.max_step, p.policy.min_target)
         inside = False
         if target is None and len(path) >= 2 and scene.limits.polygon is not None:
             # the way the value leads leaves the navigation polygon at once (an unseen plain wall
@@ -288,7 +288,7 @@ class BoticelliPlanner:
             # policy takes only the actions applicable in the navigable area. Standing still would
             # only repeat the same scan; from a step aside the camera sees the way from a new angle.
             inner = rollout(value, reward, adm_step, here, p.policy, p.gamma, stop)
-            target = choose_target(inner, adm_step, inp.max_step, p.policy.min_step)
+            target = choose_target(inner, adm_step, inp.max_step, p.policy.min_target)
             if target is not None:
                 path, inside = inner, True
         self._pursue(scene, path if target is not None else np.zeros((0, 2)))

@@ -30,7 +30,10 @@ class PolicyParams:
     lookahead: float = 0.1  # [m] length of one greedy move
     rollout_length: float = 1.5  # [m] the path shown with a plan
     check_spacing: float = 0.02  # [m] points tested along a move
-    min_step: float = 0.02  # [m] shorter targets are not worth a move
+    min_step: float = 0.02  # [m] shorter greedy moves are not worth one
+    # [m] the executed step must be longer: the motion takes a target within its 3 cm tolerance as
+    # reached at once (cluttered, B12 by the partition: the same 2.5 cm target 47 cycles running)
+    min_target: float = 0.04
     min_gain: float = 1e-9  # a move must beat staying by this much
 
     def __post_init__(self) -> None:

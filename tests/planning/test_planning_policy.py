@@ -63,7 +63,7 @@ def test_free_length_stops_at_the_clearance() -> None:
 def test_step_is_bounded_by_max_step_and_goes_straight_in_the_open() -> None:
     adm = Admissible(HardLimits(), (0.0, 0.0), PP.check_spacing)
     path = rollout(toward((5.0, 2.0)), zero, adm, np.zeros(2), PP, GAMMA)
-    tgt = choose_target(path, adm, 0.3, PP.min_step)
+    tgt = choose_target(path, adm, 0.3, PP.min_target)
     assert tgt is not None
     assert math.hypot(*tgt) <= 0.3 + 1e-9
     assert math.hypot(*tgt) >= 0.3 - PP.lookahead
@@ -80,10 +80,26 @@ def test_step_is_bounded_by_the_polygon() -> None:
     adm_step = Admissible(lim, (0.0, 0.0), PP.check_spacing, use_polygon=True)
     path = rollout(toward((4.0, 0.0)), zero, adm_path, np.zeros(2), PP, GAMMA)
     assert len(path) > 3  # the path itself runs on past the polygon
-    tgt = choose_target(path, adm_step, 0.3, PP.min_step)
+    tgt = choose_target(path, adm_step, 0.3, PP.min_target)
     assert tgt is not None
     assert 0.08 < tgt[0] <= 0.12 and abs(tgt[1]) < 1e-9
     assert adm_step.segment_ok(np.zeros(2), tgt)
+
+
+def test_a_step_within_the_motions_tolerance_is_no_step() -> None:
+    """The polygon allows 3.5 cm toward the goal: the motion would take that target as reached at
+    once and the robot, standing still, would get the same plan again; no target instead."""
+    from robotd.motion import Move
+
+    a = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    d = np.where(np.abs(a) < 0.5, 0.035, 1.0)
+    lim = HardLimits((), np.column_stack([d * np.cos(a), d * np.sin(a)]))
+    adm_path = Admissible(lim, (0.0, 0.0), PP.check_spacing, use_polygon=False)
+    adm_step = Admissible(lim, (0.0, 0.0), PP.check_spacing, use_polygon=True)
+    path = rollout(toward((4.0, 0.0)), zero, adm_path, np.zeros(2), PP, GAMMA)
+    assert PP.min_target > Move(0.0, 0.0).tolerance
+    assert choose_target(path, adm_step, 0.3, PP.min_step) is not None  # a greedy step's minimum allows it
+    assert choose_target(path, adm_step, 0.3, PP.min_target) is None
 
 
 def test_rollout_goes_around_obstacles_never_inside_the_clearance() -> None:
@@ -118,7 +134,7 @@ def test_escape_only_increases_the_margin() -> None:
         return goal(xy) + 50.0 * np.minimum(0.0, lim.margin(xy))
 
     path = rollout(value, zero, adm, np.zeros(2), PP, GAMMA)
-    tgt = choose_target(path, adm, 0.3, PP.min_step)
+    tgt = choose_target(path, adm, 0.3, PP.min_target)
     assert tgt is not None
     seg = np.linspace(np.zeros(2), tgt, 30)
     assert np.all(lim.margin(seg) >= m0 - 1e-12)
@@ -129,5 +145,5 @@ def test_boxed_in_robot_stays() -> None:
     lim = HardLimits((ObstacleSet(circle(0.3, 60), 0.26),))
     adm = Admissible(lim, (0.0, 0.0), PP.check_spacing)
     path = rollout(toward((3.0, 0.0)), zero, adm, np.zeros(2), PP, GAMMA)
-    tgt = choose_target(path, adm, 0.3, PP.min_step)
+    tgt = choose_target(path, adm, 0.3, PP.min_target)
     assert tgt is None or math.hypot(*tgt) < 0.05
