@@ -200,7 +200,8 @@ class BoticelliMethod:
         self.last: BoticelliScan | None = None
         self._work: _ScanWork | None = None  # the scan `prepare` is integrating
         self._reverse = False  # direction of the next scan
-        self._ends: deque[F64] = deque(maxlen=max(1, self.params.navpoly.remember))  # odometry frame
+        # remembered scans: where each was taken (PTU axis) and its evidence ends, odometry frame
+        self._ends: deque[tuple[F64, F64]] = deque(maxlen=max(1, self.params.navpoly.remember))
 
     def _on_grid(self, a: F64) -> F64:
         step = self.params.head_step
@@ -335,13 +336,14 @@ class BoticelliMethod:
         reach = self.reach(frame, points, angles)
         blind = self.blind
         surface = self.surface(look.pose, points)
-        remembered = None
+        remembered = walls = None
         if reach is not None and p.navpoly.remember > 0:
             ends = evidence_ends(angles, reach, ptu_xy, self.robot_radius, p.navpoly)
-            remembered = self.remembered(look.pose, angles, reach, ends)
-            self._ends.append(to_odometry(look.pose, ends))
+            remembered, walls = self.remembered(look.pose, angles, reach, ends)
+            self._ends.append((to_odometry(look.pose, np.array([ptu_xy]))[0], to_odometry(look.pose, ends)))
         local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface, remembered)
-        navpoly = nav_polygon(look.pose, local, p.navpoly, float(np.max(blind)) if blind is not None else 0.0)
+        unseen = float(np.max(blind)) if blind is not None else 0.0
+        navpoly = nav_polygon(look.pose, local, p.navpoly, unseen, walls)
         t3 = time.perf_counter()
         # this THINK's share (the pairs `prepare` integrated during the LOOK are in the metrics)
         stereo_now = work.stereo_s - stereo0
@@ -382,15 +384,20 @@ class BoticelliMethod:
         nav = self.params.navpoly
         return ray_reach(angles, phr[:, 0], dist, nav.reach_window, nav.reach_lateral)
 
-    def remembered(self, pose: Pose2D, angles: F64, reach: F64, now: F64) -> F64 | None:
+    def remembered(self, pose: Pose2D, angles: F64, reach: F64, now: F64) -> tuple[F64 | None, F64 | None]:
         """The earlier scans' evidence ends (robot frame) that another scan's (or this scan's ends
-        `now`) agree on and this scan does not see past (`agreed_ends`, `kept_ends`)."""
+        `now`) agree on and this scan does not see past (`agreed_ends`, `kept_ends`), and of those the
+        ones two views saw from ranges `wall_range_gap` apart (a wall's foot)."""
         if not self._ends:
-            return None
+            return None, None
         nav, ptu = self.params.navpoly, (self.mount.x, self.mount.y)
-        groups = [local_to_robot(pose, e) for e in self._ends]
-        ends = agreed_ends(groups, now, nav.cap + self.robot_radius + nav.remember_clearance, nav.remember_agree)
-        return kept_ends(ends, angles, reach, ptu, self.robot_radius, nav)
+        groups = [local_to_robot(pose, e) for _, e in self._ends]
+        origins = local_to_robot(pose, np.array([o for o, _ in self._ends] + [to_odometry(pose, np.array([ptu]))[0]]))
+        near = nav.cap + self.robot_radius + nav.remember_clearance
+        ends = agreed_ends(groups, now, near, nav.remember_agree)
+        walls = agreed_ends(groups, now, near, nav.remember_agree, origins, nav.wall_range_gap, nav.wall_views)
+        return (kept_ends(ends, angles, reach, ptu, self.robot_radius, nav),
+                kept_ends(walls, angles, reach, ptu, self.robot_radius, nav))  # fmt: skip
 
     def surface(self, pose: Pose2D, points: F64) -> F64:
         """Depth points (robot frame, (M, 2)) at the polygon's heights within reach of the robot's

@@ -28,6 +28,9 @@ navigable, wherever there is no information, and its test area was walled with c
   wall: the evidence ends of the last `remember` scans (odometry frame) bound the swept disc as
   well (with `remember_clearance`), where two scans' ends agree (`remember_agree`; a lone end is
   a sparse patch of floor more often than a wall), until a scan sees `remember_margin` past one.
+  Ends that two views saw from ranges well apart (`wall_range_gap`) are a wall's foot and obstacle
+  points too, so the value function has a cone where the wall is (the paper's walls were textured
+  and gave depth); the cycle keeps them, with their hard clearance, until a polygon sees the floor.
 - Blind zone: at each height the camera cannot see nearer than a known distance (`blind`); the
   fit there is extrapolation, so a free range shorter than that is taken as that distance.
 - Surface points: registered depth points at obstacle heights, where two or more agree, bound the
@@ -87,6 +90,14 @@ class NavPolyParams:
     remember_margin: float = 0.05  # ... until a scan's evidence reaches this far past one [m]
     remember_clearance: float = 0.03  # ... kept this much farther from the body than a surface point [m]
     remember_agree: float = 0.06  # ... only where another scan's evidence ended this near [m]
+    # Such ends that two views saw from ranges this much apart [m] are a wall's foot and obstacle
+    # points too, one per cell of `wall_spacing` [m] (0 = none): the value function had no cone at a
+    # plain wall or a vertically striped one (no depth from the vertical baseline) and led into it,
+    # boxed in by the polygon (cluttered goal, by the partition). Without the range condition, the
+    # ends a still robot saw again at every scan ringed it with obstacle points (80 cycles, 1 m gone).
+    wall_range_gap: float = 0.3
+    wall_views: int = 4  # ... by this many scans (3: 19 points > 0.2 m off anything in 15 scans, 4: 6)
+    wall_spacing: float = 0.07
     # The polygon keeps the body this much farther [m] than the radius from where the evidence ends
     # (the reach): a plain wall is seen only as the end of the floor, a few cm off, and with the bare
     # radius a B12 drawn to one stopped with its disc on the wall's face (office explore, contacts 0.20 m off)
@@ -268,24 +279,46 @@ def floor_ends(angles: F64, reach: F64, ptu: tuple[float, float], near: float = 
     return np.asarray(ptu) + r[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])
 
 
-def agreed_ends(groups: list[F64], current: F64, near: float, agree: float) -> F64:
+def agreed_ends(
+    groups: list[F64],
+    current: F64,
+    near: float,
+    agree: float,
+    origins: F64 | None = None,
+    range_gap: float = 0.0,
+    views: int = 2,
+) -> F64:
     """The ends of earlier scans (`groups`, robot frame (M_k, 2) each) within `near` [m] of the robot
     that an end of another scan (another group or this scan's `current`) lies within `agree` [m]
-    of: where several views saw the evidence end (a wall's base), not a sparse patch of floor."""
-    pts, tag = [], []
+    of: where several views saw the evidence end (a wall's base), not a sparse patch of floor.
+
+    With `origins` (K + 1, 2: where each group's scan and then this one was taken, robot frame), the
+    other view must have seen its end from a range differing by `range_gap` [m] or more: a wall's
+    foot ends the evidence whatever the range, the floor's texture gives out at much the same range
+    from wherever it is seen (a robot standing still sees its own ends again at every scan). `views`:
+    how many scans (this one's end among them) must agree."""
+    pts, tag, rng = [], [], []
     for k, g in enumerate([*groups, current]):
         g = np.asarray(g, dtype=np.float64).reshape(-1, 2)
         g = g[np.hypot(g[:, 0], g[:, 1]) < near + agree]
         pts.append(g)
         tag.append(np.full(len(g), k))
-    p, t = np.concatenate(pts), np.concatenate(tag)
+        o = np.zeros(2) if origins is None else np.asarray(origins[k], dtype=np.float64)
+        rng.append(np.hypot(g[:, 0] - o[0], g[:, 1] - o[1]))
+    p, t, r = np.concatenate(pts), np.concatenate(tag), np.concatenate(rng)
     mine = (t < len(groups)) & (np.hypot(p[:, 0], p[:, 1]) < near)
     if not mine.any():
         return np.zeros((0, 2))
     q = p[mine]
     d2 = ((q[:, None, :] - p[None, :, :]) ** 2).sum(axis=2)
-    other = t[mine][:, None] != t[None, :]
-    return q[(other & (d2 <= agree**2)).any(axis=1)]
+    ok = (t[mine][:, None] != t[None, :]) & (d2 <= agree**2)
+    if origins is not None and range_gap > 0:
+        ok &= np.abs(r[mine][:, None] - r[None, :]) >= range_gap
+    if views <= 2:
+        return q[ok.any(axis=1)]
+    # distinct other scans that agree
+    n_other = np.array([len(np.unique(t[row])) for row in ok])
+    return q[n_other >= views - 1]
 
 
 def kept_ends(
@@ -376,12 +409,25 @@ def to_odometry(pose: Pose2D, pts: F64) -> F64:
     return np.column_stack([pose.x + c * pts[:, 0] - s * pts[:, 1], pose.y + s * pts[:, 0] + c * pts[:, 1]])
 
 
-def nav_polygon(pose: Pose2D, local: LocalPolygon, params: NavPolyParams, unseen_within: float = 0.0) -> NavPolygon:
+def nav_polygon(
+    pose: Pose2D, local: LocalPolygon, params: NavPolyParams, unseen_within: float = 0.0, walls: F64 | None = None
+) -> NavPolygon:
     """The `NavPolygon` in the odometry frame (obstacle points at the obstacles, unshrunk);
-    `unseen_within` [m]: the camera's blind zone around the robot."""
+    `unseen_within` [m]: the camera's blind zone around the robot; `walls` (M, 2, robot frame): the
+    feet of walls seen only where the floor ended, obstacle points too (`wall_spacing` apart)."""
     verts = np.column_stack([local.dist * np.cos(local.angles), local.dist * np.sin(local.angles)])
     obst, expl = sample_points(local, params)
+    if walls is not None and len(walls) and params.wall_spacing > 0:
+        obst = np.vstack([obst, thin_cells(np.asarray(walls, dtype=np.float64).reshape(-1, 2), params.wall_spacing)])
     return NavPolygon(pose, to_odometry(pose, verts), to_odometry(pose, obst), to_odometry(pose, expl), unseen_within)
+
+
+def thin_cells(p: F64, spacing: float) -> F64:
+    """One point (the first) per `spacing`-sized square cell."""
+    if len(p) < 2:
+        return p
+    _, idx = np.unique(np.floor(p / spacing).astype(np.int64), axis=0, return_index=True)
+    return p[np.sort(idx)]
 
 
 def points_in_star(local: LocalPolygon, pts: F64) -> NDArray[np.bool_]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import replace
 
@@ -139,6 +140,23 @@ def test_navpolygon_is_in_the_odometry_frame() -> None:
     np.testing.assert_allclose(np.hypot(nav.polygon[:, 0] - 2.0, nav.polygon[:, 1] + 1.0), p.cap)
     np.testing.assert_allclose(to_odometry(pose, np.array([[1.0, 0.0]])), [[2.0, 0.0]], atol=1e-12)
     assert nav.obstacle_points.shape == (0, 2) and nav.exploration_points.shape[1] == 2
+
+
+def test_wall_feet_are_obstacle_points_close_enough_to_keep_the_body_off_the_wall() -> None:
+    """A plain wall's foot (robot frame, every 1 cm along y = 0.5) becomes obstacle points in the
+    odometry frame, so thinned that a disc kept one radius from each cannot reach the wall line by
+    more than 15 mm between them."""
+    p = NavPolyParams()
+    loc = local_polygon(ANG, np.full((1, 360), 3.0), (0.0, 0.0), 0.2, p)
+    wall = np.column_stack([np.arange(-0.8, 0.8, 0.01), np.full(160, 0.5)])
+    pose = Pose2D(2.0, -1.0, math.pi / 2)
+    plain = nav_polygon(pose, loc, p)
+    added = nav_polygon(pose, loc, p, walls=wall).obstacle_points[len(plain.obstacle_points) :]
+    np.testing.assert_allclose(added[:, 0], 2.0 - 0.5)  # y = 0.5 ahead of a robot facing +y: x = 1.5
+    gap = float(np.max(np.diff(np.sort(added[:, 1]))))
+    assert 10 <= len(added) <= 30 and math.sqrt(0.2**2 - (gap / 2) ** 2) >= 0.2 - 0.015, gap
+    off = nav_polygon(pose, loc, dataclasses.replace(p, wall_spacing=0.0), walls=wall)
+    assert len(off.obstacle_points) == len(plain.obstacle_points)
 
 
 def test_unknown_sector_is_not_free_and_does_not_close_the_polygon() -> None:
@@ -305,3 +323,24 @@ def test_only_evidence_ends_another_scan_agrees_on_are_remembered() -> None:
     # this scan's own ends support earlier ones, but are not returned (they bound the disc already)
     kept = agreed_ends([older], wall[1::2], near=1.5, agree=0.06)
     assert len(kept) == 11 and np.all(kept[:, 1] == -0.4)
+
+
+def test_a_walls_foot_is_where_views_from_different_ranges_agree_not_where_a_still_robots_do() -> None:
+    """Four scans approaching a plain wall (y = 0.5) see their evidence end at its foot from 1.3 to
+    0.5 m: the foot. Four scans from one place see their texture give out on a 1 m ring: no wall,
+    though every ring end agrees with three others."""
+    x = np.linspace(-0.6, 0.6, 25)
+    wall = np.column_stack([x, np.full(25, 0.5)])
+    origins = np.array([[0.0, -0.8], [0.0, -0.4], [0.0, 0.0], [0.0, 0.1]])  # the last: this scan
+    noise = np.random.default_rng(0).normal(0.0, 0.01, (4, 25, 2))
+    groups = [wall + noise[k] for k in range(3)]
+    feet = agreed_ends(groups, wall + noise[3], 1.5, 0.06, origins, range_gap=0.3, views=3)
+    assert len(feet) >= 60 and np.all(np.abs(feet[:, 1] - 0.5) < 0.05)
+    # seen from the three nearest places only (0.4-0.9 m), four views are too many to ask
+    assert not len(agreed_ends(groups[1:], wall, 1.5, 0.06, origins[1:], range_gap=0.3, views=4))
+    a = np.linspace(-math.pi, math.pi, 90, endpoint=False)
+    ring = np.column_stack([np.cos(a), np.sin(a)])
+    still = [ring + noise[k, :1] for k in range(3)]
+    here = np.zeros((4, 2))
+    assert len(agreed_ends(still, ring, 1.5, 0.06)) == 270  # they agree ...
+    assert not len(agreed_ends(still, ring, 1.5, 0.06, here, range_gap=0.3, views=3))  # ... from one range
