@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from mapping.navpoly import inside_polygon
+from mapping.navpoly import inside_polygon, thin_cells
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -330,10 +330,6 @@ def occupied_points(prob: F32 | F64, resolution: float, origin: tuple[float, flo
 
 
 def thin_points(p: F64, spacing: float) -> F64:
-    """Keep one point per `spacing`-sized cell (first seen)."""
+    """Keep one point per `spacing`-sized cell (first seen); all of them for a spacing <= 0."""
     p = _as_points(p)
-    if len(p) < 2 or spacing <= 0:
-        return p
-    keys = np.floor(p / spacing).astype(np.int64)
-    _, idx = np.unique(keys, axis=0, return_index=True)
-    return p[np.sort(idx)]
+    return thin_cells(p, spacing) if spacing > 0 else p
