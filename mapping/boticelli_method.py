@@ -387,12 +387,12 @@ class BoticelliMethod:
     def remembered(self, pose: Pose2D, angles: F64, reach: F64, now: F64) -> tuple[F64 | None, F64 | None]:
         """The earlier scans' evidence ends (robot frame) that another scan's (or this scan's ends
         `now`) agree on and this scan does not see past (`agreed_ends`, `kept_ends`), and of those the
-        ones two views saw from ranges `wall_range_gap` apart (a wall's foot)."""
+        ones `wall_views` scans saw from ranges `wall_range_gap` apart (a wall's foot)."""
         if not self._ends:
             return None, None
         nav, ptu = self.params.navpoly, (self.mount.x, self.mount.y)
         groups = [local_to_robot(pose, e) for _, e in self._ends]
-        origins = local_to_robot(pose, np.array([o for o, _ in self._ends] + [to_odometry(pose, np.array([ptu]))[0]]))
+        origins = np.vstack([local_to_robot(pose, np.array([o for o, _ in self._ends])), ptu])  # and this scan's
         near = nav.cap + self.robot_radius + nav.remember_clearance
         ends = agreed_ends(groups, now, near, nav.remember_agree)
         walls = agreed_ends(groups, now, near, nav.remember_agree, origins, nav.wall_range_gap, nav.wall_views)

@@ -90,11 +90,12 @@ class NavPolyParams:
     remember_margin: float = 0.05  # ... until a scan's evidence reaches this far past one [m]
     remember_clearance: float = 0.03  # ... kept this much farther from the body than a surface point [m]
     remember_agree: float = 0.06  # ... only where another scan's evidence ended this near [m]
-    # Such ends that two views saw from ranges this much apart [m] are a wall's foot and obstacle
-    # points too, one per cell of `wall_spacing` [m] (0 = none): the value function had no cone at a
-    # plain wall or a vertically striped one (no depth from the vertical baseline) and led into it,
-    # boxed in by the polygon (cluttered goal, by the partition). Without the range condition, the
-    # ends a still robot saw again at every scan ringed it with obstacle points (80 cycles, 1 m gone).
+    # Such ends that `wall_views` scans saw from ranges this much apart [m] are a wall's foot and
+    # obstacle points too, one per cell of `wall_spacing` [m] (0 = none): the value function had no
+    # cone at a plain wall or a vertically striped one (no depth from the vertical baseline) and led
+    # into it, boxed in by the polygon (cluttered goal, by the partition). Without the range
+    # condition, the ends a still robot saw again at every scan ringed it with obstacle points
+    # (cluttered goal: 8.5 and 9.6 m short after 80 cycles).
     wall_range_gap: float = 0.3
     wall_views: int = 4  # ... by this many scans (3: 19 points > 0.2 m off anything in 15 scans, 4: 6)
     wall_spacing: float = 0.07
