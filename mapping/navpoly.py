@@ -310,16 +310,28 @@ def agreed_ends(
     mine = (t < len(groups)) & (np.hypot(p[:, 0], p[:, 1]) < near)
     if not mine.any():
         return np.zeros((0, 2))
-    q = p[mine]
-    d2 = ((q[:, None, :] - p[None, :, :]) ** 2).sum(axis=2)
-    ok = (t[mine][:, None] != t[None, :]) & (d2 <= agree**2)
-    if origins is not None and range_gap > 0:
-        ok &= np.abs(r[mine][:, None] - r[None, :]) >= range_gap
-    if views <= 2:
-        return q[ok.any(axis=1)]
-    # distinct other scans that agree
-    n_other = np.array([len(np.unique(t[row])) for row in ok])
-    return q[n_other >= views - 1]
+    gap = range_gap if origins is not None else 0.0
+    agreeing = _agreeing_scans(p, t, r, len(groups) + 1, agree, gap)[mine]
+    return p[mine][agreeing.sum(axis=1) >= max(1, views - 1)]
+
+
+def _agreeing_scans(p: F64, t: NDArray[np.int_], r: F64, n: int, agree: float, gap: float) -> NDArray[np.bool_]:
+    """(N, n): whether an end of scan k lies within `agree` of point i (of another scan), seen from a
+    range differing by `gap` or more. Sorted by x and compared with the j-th next point for growing j
+    while any pair is within `agree` in x: a few ms for 3000 ends, where the all-pairs distances took 0.3 s."""
+    out = np.zeros((len(p), n), dtype=bool)
+    order = np.argsort(p[:, 0], kind="stable")
+    q, tq, rq = p[order], t[order], r[order]
+    for j in range(1, len(q)):
+        dx = q[j:, 0] - q[:-j, 0]
+        if not (dx <= agree).any():
+            break
+        d2 = dx**2 + (q[j:, 1] - q[:-j, 1]) ** 2
+        ok = (d2 <= agree**2) & (tq[j:] != tq[:-j]) & (np.abs(rq[j:] - rq[:-j]) >= gap)
+        a, b = np.flatnonzero(ok), np.flatnonzero(ok) + j
+        out[order[a], tq[b]] = True
+        out[order[b], tq[a]] = True
+    return out
 
 
 def kept_ends(
