@@ -28,9 +28,10 @@ navigable, wherever there is no information, and its test area was walled with c
   wall: the evidence ends of the last `remember` scans (odometry frame) bound the swept disc as
   well (with `remember_clearance`), where two scans' ends agree (`remember_agree`; a lone end is
   a sparse patch of floor more often than a wall), until a scan sees `remember_margin` past one.
-  Ends that two views saw from ranges well apart (`wall_range_gap`) are a wall's foot and obstacle
-  points too, so the value function has a cone where the wall is (the paper's walls were textured
-  and gave depth); the cycle keeps them, with their hard clearance, until a polygon sees the floor.
+  Ends that `wall_views` scans saw from ranges well apart (`wall_range_gap`) are a wall's foot and
+  obstacle points too, so the value function has a cone where the wall is (the paper's walls were
+  textured and gave depth); the cycle keeps them, with their hard clearance, until a polygon sees
+  the floor.
 - Blind zone: at each height the camera cannot see nearer than a known distance (`blind`); the
   fit there is extrapolation, so a free range shorter than that is taken as that distance.
 - Surface points: registered depth points at obstacle heights, where two or more agree, bound the
@@ -328,7 +329,8 @@ def _agreeing_scans(p: F64, t: NDArray[np.int_], r: F64, n: int, agree: float, g
             break
         d2 = dx**2 + (q[j:, 1] - q[:-j, 1]) ** 2
         ok = (d2 <= agree**2) & (tq[j:] != tq[:-j]) & (np.abs(rq[j:] - rq[:-j]) >= gap)
-        a, b = np.flatnonzero(ok), np.flatnonzero(ok) + j
+        a = np.flatnonzero(ok)
+        b = a + j
         out[order[a], tq[b]] = True
         out[order[b], tq[a]] = True
     return out

@@ -193,7 +193,7 @@ class BoticelliPlanner:
             length = float(np.hypot(*np.diff(path, axis=0).T).sum())
             if math.dist(path[0], q) - math.dist(path[-1], q) >= self.params.commit_closing * length:
                 mark = q  # the committed one as it stands now (it may have moved a little)
-        self._pursued = att[int(np.argmin(np.hypot(att[:, 0] - mark[0], att[:, 1] - mark[1])))].copy()
+        self._pursued = _nearest(att, mark).copy()
 
     def _box(self, inp: PlanInput, scene: _Scene) -> GridSpec:
         """The known area: robot, goal, attractors and obstacles plus a margin; the resolution
@@ -324,8 +324,8 @@ class BoticelliPlanner:
             if len(path) >= 2:
                 why = "the polygon bounds the next move to nothing"
                 if scene.explore and len(att):
-                    k = int(np.argmin(np.hypot(att[:, 0] - path[-1, 0], att[:, 1] - path[-1, 1])))
-                    toward = (float(att[k, 0]), float(att[k, 1]))
+                    near = _nearest(att, path[-1])
+                    toward = (float(near[0]), float(near[1]))
             elif not scene.limits.blocked(here[None, :], use_polygon=False)[0]:
                 why, best_here = "staying is best (value maximum)", True
             return Plan(None, None, False, why, path, info, best_here=best_here, blocked_toward=toward)
@@ -397,3 +397,8 @@ def make_planner(name: str, params: dict[str, Any] | None = None) -> Planner:
         raise ValueError(f"planning.planner: must be 'grid' or 'aln', got {name!r}")
     kind: Kind = "grid" if name == "grid" else "aln"
     return BoticelliPlanner(params_from_dict(params or {}), kind)
+
+
+def _nearest(points: F64, xy: F64) -> F64:
+    """The point (of (K, 2), K >= 1) nearest `xy`."""
+    return points[int(np.argmin(np.hypot(points[:, 0] - xy[0], points[:, 1] - xy[1])))]
