@@ -30,6 +30,7 @@ import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 from typing import Any, Protocol
 
 import cv2
@@ -41,6 +42,7 @@ from mapping.navpoly import (
     LocalPolygon,
     NavPolyParams,
     agreed_ends,
+    doubted_floor,
     evidence_ends,
     floor_ends,
     horizontal,
@@ -197,11 +199,14 @@ class BoticelliMethod:
         self.tilt = float(self._on_grid(np.array([p.tilt]))[0])
         self.tilt2 = float(self._on_grid(np.array([drop_tilt(mount, self.tilt, p.drop)]))[0])
         self.blind = blind_distances(mount, intrinsics, self.tilt, p.navpoly.heights, p.stereo)
+        self.floor_blind = float(blind_distances(mount, intrinsics, self.tilt, (0.0,), p.stereo)[0])
         self.last: BoticelliScan | None = None
         self._work: _ScanWork | None = None  # the scan `prepare` is integrating
         self._reverse = False  # direction of the next scan
         # remembered scans: where each was taken (PTU axis) and its evidence ends, odometry frame
         self._ends: deque[tuple[F64, F64]] = deque(maxlen=max(1, self.params.navpoly.remember))
+        # ... and where each scan stood (odometry) and how far its evidence reached per direction
+        self._looks: deque[tuple[Pose2D, F64]] = deque(maxlen=max(1, self.params.navpoly.doubt_scans))
 
     def _on_grid(self, a: F64) -> F64:
         step = self.params.head_step
@@ -341,7 +346,13 @@ class BoticelliMethod:
             ends = evidence_ends(angles, reach, ptu_xy, self.robot_radius, p.navpoly)
             remembered, walls = self.remembered(look.pose, angles, reach, ends)
             self._ends.append((to_odometry(look.pose, np.array([ptu_xy]))[0], to_odometry(look.pose, ends)))
-        local = local_polygon(angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface, remembered)
+        doubted = None
+        if reach is not None and p.navpoly.doubt_scans > 0:
+            self._looks.append((look.pose, reach))
+            doubted = self.doubted(look.pose, angles)
+        local = local_polygon(
+            angles, free_h, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface, remembered, doubted
+        )
         unseen = float(np.max(blind)) if blind is not None else 0.0
         navpoly = nav_polygon(look.pose, local, p.navpoly, unseen, walls)
         t3 = time.perf_counter()
@@ -360,7 +371,7 @@ class BoticelliMethod:
                 ]
             )
             scan.grid_local = local_polygon(
-                angles, gfree, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface, remembered
+                angles, gfree, ptu_xy, self.robot_radius, p.navpoly, reach, blind, surface, remembered, doubted
             )
             timings["grid"] = time.perf_counter() - tg
             metrics["grid_bytes"] = grid.nbytes
@@ -398,6 +409,30 @@ class BoticelliMethod:
         walls = agreed_ends(groups, now, near, nav.remember_agree, origins, nav.wall_range_gap, nav.wall_views)
         return (kept_ends(ends, angles, reach, ptu, self.robot_radius, nav),
                 kept_ends(walls, angles, reach, ptu, self.robot_radius, nav))  # fmt: skip
+
+    def doubted(self, pose: Pose2D, angles: F64) -> F64:
+        """Cells (robot frame, (M, 2)) in this scan's floor blind zone on the edge of the floor that
+        a remembered scan (this one among them) saw past its evidence and none saw in front of it
+        (`doubted_floor`), less the floor the robot stood on at each scan and drove over between.
+        Beyond the blind zone this scan looked, and its own evidence bounds the disc."""
+        nav, r = self.params.navpoly, self.robot_radius
+        g = np.arange(-(nav.cap + r), nav.cap + r + 1e-9, nav.doubt_cell)
+        gx, gy = np.meshgrid(g, g, indexing="ij")
+        cells = np.column_stack([gx.ravel(), gy.ravel()])
+        ptu = np.array([[self.mount.x, self.mount.y]])
+        scans = [(local_to_robot(pose, to_odometry(q, ptu))[0], q.heading - pose.heading, e) for q, e in self._looks]
+        doubt = doubted_floor(cells, scans, angles, nav.remember_range, nav.body_margin)
+        doubt &= np.hypot(cells[:, 0] - self.mount.x, cells[:, 1] - self.mount.y) < self.floor_blind
+        centres = local_to_robot(pose, np.array([(q.x, q.y) for q, _ in self._looks]))
+        steps = [np.linspace(a, b, 2 + int(float(np.hypot(*(b - a))) / 0.05)) for a, b in pairwise(centres)]
+        trail = np.vstack([centres[:1], *steps])
+        idx = np.flatnonzero(doubt)
+        d2 = (cells[idx, None, 0] - trail[None, :, 0]) ** 2 + (cells[idx, None, 1] - trail[None, :, 1]) ** 2
+        doubt[idx[d2.min(axis=1, initial=np.inf) < r**2]] = False
+        # only the edge of the doubted floor can stop a disc coming from outside it
+        m = np.pad(doubt.reshape(gx.shape), 1, constant_values=True)
+        inner = m[:-2, 1:-1] & m[2:, 1:-1] & m[1:-1, :-2] & m[1:-1, 2:]
+        return cells[(m[1:-1, 1:-1] & ~inner).ravel()]
 
     def surface(self, pose: Pose2D, points: F64) -> F64:
         """Depth points (robot frame, (M, 2)) at the polygon's heights within reach of the robot's

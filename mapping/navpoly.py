@@ -32,6 +32,13 @@ navigable, wherever there is no information, and its test area was walled with c
   obstacle points too, so the value function has a cone where the wall is (the paper's walls were
   textured and gave depth); the cycle keeps them, with their hard clearance, until a polygon sees
   the floor.
+- Doubted floor: a robot that came up beside a plain wall had seen its foot from one range per
+  scan, so no two ends agreed, and a move at a slant swept the body 0.125 m into it (office
+  explore, east wall). Within this scan's floor blind zone, floor that one of the last
+  `doubt_scans` scans saw past its evidence and none saw in front of it (`doubted_floor`, less
+  `body_margin`: a wall's foot is seen a few cm long) bounds the swept disc too. A direction with
+  no evidence tells nothing (seams between images, plain floor), as in the paper, and the floor
+  the robot stood on and drove over is free.
 - Blind zone: at each height the camera cannot see nearer than a known distance (`blind`); the
   fit there is extrapolation, so a free range shorter than that is taken as that distance.
 - Surface points: registered depth points at obstacle heights, where two or more agree, bound the
@@ -91,6 +98,12 @@ class NavPolyParams:
     remember_margin: float = 0.05  # ... until a scan's evidence reaches this far past one [m]
     remember_clearance: float = 0.03  # ... kept this much farther from the body than a surface point [m]
     remember_agree: float = 0.06  # ... only where another scan's evidence ended this near [m]
+    # Floor that one of the last `doubt_scans` scans saw past its evidence (to `remember_range`) and
+    # none saw in front of it bounds the swept disc in the blind zone (`doubted_floor`; cells of
+    # `doubt_cell` [m]; 0 = off): the remembered ends need two scans to agree, and a robot that came
+    # up beside a plain wall had seen its foot from one range only (office explore, east wall contact)
+    doubt_scans: int = 16
+    doubt_cell: float = 0.02
     # Such ends that `wall_views` scans saw from ranges this much apart [m] are a wall's foot and
     # obstacle points too, one per cell of `wall_spacing` [m] (0 = none): the value function had no
     # cone at a plain wall or a vertically striped one (no depth from the vertical baseline) and led
@@ -221,13 +234,15 @@ def local_polygon(
     blind: F64 | None = None,
     surface: F64 | None = None,
     remembered: F64 | None = None,
+    doubted: F64 | None = None,
 ) -> LocalPolygon:
     """Intersect per-height free distances (H, A) (horizontal, from the PTU axis), shrink, cap.
 
     `reach` (A,) is the evidence reach (see `ray_reach` and the module notes); `blind` (H,) the
     nearest distance the camera sees at each height; `surface` (M, 2) registered surface points
     (robot frame) that bound the disc too, as do `remembered` (M, 2) evidence ends of earlier scans
-    (robot frame, see `kept_ends`). The robot stands where it is, so its own
+    (robot frame, see `kept_ends`), and `doubted` (M, 2) cells of floor no scan saw (`doubted_floor`,
+    their clearance already in). The robot stands where it is, so its own
     disc is free: free distances are at least the radius (an occupancy fit that reaches the
     robot's body is extrapolating into the camera's blind zone).
     """
@@ -262,6 +277,8 @@ def local_polygon(
         dist = np.minimum(
             dist, _capped_sweep(pans, np.asarray(remembered, dtype=np.float64).reshape(-1, 2), rr, params.cap)
         )
+    if doubted is not None and len(doubted):
+        dist = np.minimum(dist, _capped_sweep(pans, np.asarray(doubted, dtype=np.float64), robot_radius, params.cap))
     surf = None if surface is None else np.asarray(surface, dtype=np.float64).reshape(-1, 2) - ptu
     return LocalPolygon(pans, dist, free, reach, (float(ptu[0]), float(ptu[1])), robot_radius, seen, surf)
 
@@ -334,6 +351,35 @@ def _agreeing_scans(p: F64, t: NDArray[np.int_], r: F64, n: int, agree: float, g
         out[order[a], tq[b]] = True
         out[order[b], tq[a]] = True
     return out
+
+
+def doubted_floor(
+    cells: F64, scans: list[tuple[F64, float, F64]], angles: F64, far: float, clearance: float
+) -> NDArray[np.bool_]:
+    """Which `cells` (N, 2) some scan saw past its evidence, and none saw in front of it.
+
+    `scans`: (origin (2,), heading [rad], reach (A,) per direction of `angles` from there), one per
+    scan, in the frame of `cells`. In a direction where a scan's evidence ends at its reach, what
+    lies behind (to `far` [m]) was a wall, an occluder or floor it could not resolve: a plain wall
+    gives no depth, only the end of the floor before it. What lies in front (less `clearance`:
+    the odometry's drift since, and a wall's foot is seen a few cm long) was floor its rays passed
+    over, in its blind zone too (nothing tall stood there: the camera saw the floor beyond). A
+    direction with no evidence at all tells nothing (the paper: no information is free), nor does
+    a cell no scan looked at."""
+    c = np.asarray(cells, dtype=np.float64).reshape(-1, 2)
+    behind = np.zeros(len(c), dtype=bool)
+    passed = np.zeros(len(c), dtype=bool)
+    n = len(angles)
+    step = 2 * math.pi / n
+    for origin, heading, reach in scans:
+        q = c - np.asarray(origin, dtype=np.float64)
+        d = np.hypot(q[:, 0], q[:, 1])
+        i = np.round((np.arctan2(q[:, 1], q[:, 0]) - heading - float(angles[0])) / step).astype(np.int64) % n
+        r = np.asarray(reach, dtype=np.float64)[i]
+        front = (r > 0) & (d <= r - clearance)
+        passed |= front
+        behind |= (r > 0) & ~front & (d <= far)
+    return np.asarray(behind & ~passed)
 
 
 def kept_ends(

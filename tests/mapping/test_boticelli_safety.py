@@ -111,18 +111,26 @@ def test_a_robot_turning_by_a_plain_wall_remembers_where_its_foot_was_seen() -> 
     assert gap >= BOTICELLI_RADIUS - 0.05, gap
 
 
-@pytest.mark.xfail(strict=True, reason="known: the last 8 scans by count forget the wall's foot (clearance 0.003 m)")
+# Two explore runs by the office's east wall (true poses), each robot crossing the room and then
+# edging to and fro within 0.22-0.5 m of the wall, where the camera sees neither it nor the floor at
+# its foot. "dither": the 8 remembered scans were the 10 that saw nothing of it, and the polygon let
+# the body into the wall at 17 deg (clearance 0.003 m); "east": the scans from farther back saw its
+# foot from one range each, no two agreed, and the last polygon let the body 0.125 m in (clearance
+# 0.075 m; session 17's contact). The floor those scans looked at and saw no floor in bounds the disc.
+EAST_WALL_TRACKS = {
+    "dither": [(3.725, 3.323, 10.0), (3.979, 3.416, 23.3), (4.241, 3.523, 26.4), (4.394, 3.618, 35.6),
+               (4.43, 3.552, -62.0), (4.516, 3.704, 66.5), (4.555, 3.779, 62.8), (4.655, 3.523, -75.6),
+               (4.655, 3.523, -75.6), (4.68, 3.427, -70.9), (4.68, 3.427, -70.9), (4.695, 3.497, 83.4)],
+    "east": [(3.486, 3.085, 59.5), (3.68, 3.287, 46.7), (3.927, 3.415, 20.0), (4.195, 3.509, 19.2),
+             (4.464, 3.608, 19.6), (4.631, 3.382, -58.6), (4.629, 3.302, -98.4), (4.629, 3.302, -98.4),
+             (4.666, 3.226, -64.8), (4.691, 3.489, 90.7), (4.731, 3.657, 65.7), (4.731, 3.657, 65.7)],
+}  # fmt: skip
+
+
 @pytest.mark.timeout(300)
-def test_a_robot_dithering_by_a_plain_wall_keeps_the_scans_that_saw_its_foot() -> None:
-    """Another explore run (office, east wall, true poses): the robot crossed the room and then
-    edged to and fro within 0.25-0.5 m of the wall for 10 scans, which saw nothing of it; the 8
-    remembered were those, and the last polygon let the body into the wall at 17 deg to it
-    (clearance 0.003 m). Remembering 16 (0.197 m) or 8 by place (0.204 m) passes this, but held a
-    B12 seeking the goal boxed in by the cluttered world's partition (sessions 16-17's notes): an
-    open safety gap, kept here until it is closed."""
-    track = [(3.725, 3.323, 10.0), (3.979, 3.416, 23.3), (4.241, 3.523, 26.4), (4.394, 3.618, 35.6),
-             (4.43, 3.552, -62.0), (4.516, 3.704, 66.5), (4.555, 3.779, 62.8), (4.655, 3.523, -75.6),
-             (4.655, 3.523, -75.6), (4.68, 3.427, -70.9), (4.68, 3.427, -70.9), (4.695, 3.497, 83.4)]  # fmt: skip
-    gap = _worst_clearance(track)
+@pytest.mark.parametrize("run", sorted(EAST_WALL_TRACKS))
+def test_a_robot_edging_by_a_plain_wall_keeps_its_body_off_the_floor_no_scan_saw(run: str) -> None:
+    gap = _worst_clearance(EAST_WALL_TRACKS[run])
     print(f"\nworst clearance {gap:.3f} m")
-    assert gap >= BOTICELLI_RADIUS - 0.05, gap
+    # within 2 cm of touching: the wall's foot is seen a few cm off (the body margin takes that)
+    assert gap >= BOTICELLI_RADIUS - 0.02, gap
