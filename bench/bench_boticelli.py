@@ -2,9 +2,11 @@
 
 Times per scan: depth acquisition (features, 5x5 SSD tracking, triangulation) for the 15 pairs, ALN
 training of the occupancy function (in one batch, and pair by pair as the daemon does it while
-the PTU scans, with what is left for THINK after the last pair), inversion plus polygon; and the
-voxel-grid baseline's time and memory next to the ALN's. CPU time (process_time, the fair figure
-on a shared machine) is the one held against the goals; wall time is printed beside it. Rendering is not timed.
+the PTU scans, with what is left for THINK after the last pair), inversion plus polygon; the
+remembered scans' part of the polygon (the ends two scans agree on and the walls' feet of the last
+8, the doubted floor of the last 16); and the voxel-grid baseline's time and memory next to the
+ALN's. CPU time (process_time, the fair figure on a shared machine) is the one held against the
+goals; wall time is printed beside it. Rendering is not timed.
 
 Run from the repo root: python bench/bench_boticelli.py
 """
@@ -35,7 +37,7 @@ from mapping.boticelli_method import (
     BoticelliParams,
     scan_views,
 )
-from mapping.navpoly import local_polygon, nav_polygon
+from mapping.navpoly import evidence_ends, local_polygon, nav_polygon
 from mapping.occupancy_fn import VoxelGrid, fit_occupancy, grid_free_range, grid_from_points, training_samples
 from mapping.stereo import depth_from_pair
 from mapping.types import Look, NavPolygon, Pose2D, View
@@ -106,6 +108,33 @@ def bench_scan(method: BoticelliMethod, views: list[View], pose: Pose2D) -> dict
     return row
 
 
+def bench_memory(method: BoticelliMethod, pose: Pose2D) -> dict[str, float]:
+    """Time the remembered scans' stages with full memories: the scans `method` thought about, taken
+    again from poses up to 0.3 m and 0.6 rad off (the ends and reaches of real scans)."""
+    nav = method.params.navpoly
+    ends, looks = list(method._ends), list(method._looks)
+    rng = np.random.default_rng(7)
+    for k in range(max(nav.remember, nav.doubt_scans)):
+        dx, dy, dh = rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(-0.6, 0.6)
+        o, e = ends[k % len(ends)]
+        shift = np.array([dx, dy])
+        method._ends.append((o + shift, e + shift))
+        q, reach = looks[k % len(looks)]
+        method._looks.append((Pose2D(q.x + dx, q.y + dy, q.heading + dh), reach))
+    assert method.last is not None and method.last.local.reach is not None
+    angles, reach = method.last.local.angles, method.last.local.reach
+    now = evidence_ends(angles, reach, (method.mount.x, method.mount.y), method.robot_radius, nav)
+    row: dict[str, float] = {}
+    for key, fn in (
+        ("remembered", lambda: method.remembered(pose, angles, reach, now)),
+        ("doubted", lambda: method.doubted(pose, angles)),
+    ):
+        runs = [timed(fn) for _ in range(10)]
+        row[f"{key}_cpu"] = statistics.median(r[1] for r in runs)
+        row[f"{key}_wall"] = statistics.median(r[2] for r in runs)
+    return row
+
+
 def main() -> None:
     world = load_world(ROOT / "config" / "worlds" / "arena.yaml")
     intr = BOTICELLI_INTRINSICS
@@ -115,6 +144,8 @@ def main() -> None:
         bench_scan(method, scan_views(renderer, method, pose, intr, np.random.default_rng(k)), pose)
         for k, pose in enumerate(POSES)
     ]
+
+    memory = bench_memory(method, POSES[-1])
 
     def med(key: str) -> float:
         return statistics.median(r[key] for r in rows)
@@ -136,6 +167,11 @@ def main() -> None:
     print(
         f"boticelli_inversion_polygon: {1000 * med('poly_cpu'):.1f} ms CPU ({1000 * med('poly_wall'):.1f} ms wall) "
         f"(goal <= 20 ms)"
+    )
+    print(
+        f"boticelli_remembered_scans: ends and walls' feet of 8 scans {1000 * memory['remembered_cpu']:.1f} ms CPU "
+        f"({1000 * memory['remembered_wall']:.1f} ms wall), doubted floor of 16 scans "
+        f"{1000 * memory['doubted_cpu']:.1f} ms CPU ({1000 * memory['doubted_wall']:.1f} ms wall) (in THINK)"
     )
     print(f"boticelli_aln_memory: {med('aln_bytes') / 1024:.1f} KiB")
     print(

@@ -15,6 +15,7 @@ from mapping.navpoly import (
     LocalPolygon,
     NavPolyParams,
     agreed_ends,
+    doubted_floor,
     evidence_ends,
     horizontal,
     inside_polygon,
@@ -344,3 +345,25 @@ def test_a_walls_foot_is_where_views_from_different_ranges_agree_not_where_a_sti
     here = np.zeros((4, 2))
     assert len(agreed_ends(still, ring, 1.5, 0.06)) == 270  # they agree ...
     assert not len(agreed_ends(still, ring, 1.5, 0.06, here, range_gap=0.3, views=3))  # ... from one range
+
+
+def test_doubted_floor_is_what_a_scan_saw_past_its_evidence_and_none_saw_in_front_of() -> None:
+    """A scan 1 m south of a plain wall (y = 1.0) saw the floor to its foot; past the foot it saw
+    nothing. A scan farther east saw floor to 1.6 m where the first one's evidence ended early (the
+    floor's texture gave out). Directions with no evidence at all (reach 0) tell nothing."""
+    a = ANG
+    s1 = np.where(np.sin(a) > 0.2, np.minimum(1.0 / np.maximum(np.sin(a), 1e-9), 2.5), 2.0)
+    s1[(a > math.radians(-100)) & (a < math.radians(-80))] = 0.0  # no evidence southwards
+    s1[(a > math.radians(-10)) & (a < math.radians(10))] = 0.7  # the texture gave out eastwards
+    s2 = np.full(len(a), 1.6)
+    scans = [(np.zeros(2), 0.0, s1), (np.array([1.5, 0.0]), math.pi, s2)]  # the second faces west
+    cells = np.array([
+        [0.0, 0.9], [0.0, 1.02], [0.3, 1.1],  # in front of the wall's foot, within 5 cm, past it
+        [0.0, -1.5],  # south: no evidence
+        [0.5, 0.0], [0.95, 0.0],  # east: in front of the early end, past it (the second scan saw it)
+        [0.0, 2.3],  # past the foot but farther than `far`
+    ])  # fmt: skip
+    got = doubted_floor(cells, scans, a, far=2.0, clearance=0.05)
+    assert got.tolist() == [False, True, True, False, False, False, False]
+    # without the second scan, the floor past the early end is doubted
+    assert doubted_floor(cells, scans[:1], a, far=2.0, clearance=0.05).tolist()[5] is True
