@@ -416,7 +416,9 @@ class BoticelliMethod:
         (`doubted_floor`), less the floor the robot stood on at each scan and drove over between.
         Beyond the blind zone this scan looked, and its own evidence bounds the disc."""
         nav, r = self.params.navpoly, self.robot_radius
-        g = np.arange(-(nav.cap + r), nav.cap + r + 1e-9, nav.doubt_cell)
+        # a grid about the robot centre one cell past the blind zone (nothing beyond it is doubted)
+        k = math.ceil((self.floor_blind + math.hypot(self.mount.x, self.mount.y)) / nav.doubt_cell) + 1
+        g = nav.doubt_cell * np.arange(-k, k + 1)
         gx, gy = np.meshgrid(g, g, indexing="ij")
         cells = np.column_stack([gx.ravel(), gy.ravel()])
         ptu = np.array([[self.mount.x, self.mount.y]])
@@ -430,7 +432,7 @@ class BoticelliMethod:
         d2 = (cells[idx, None, 0] - trail[None, :, 0]) ** 2 + (cells[idx, None, 1] - trail[None, :, 1]) ** 2
         doubt[idx[d2.min(axis=1, initial=np.inf) < r**2]] = False
         # only the edge of the doubted floor can stop a disc coming from outside it
-        m = np.pad(doubt.reshape(gx.shape), 1, constant_values=True)
+        m = np.pad(doubt.reshape(gx.shape), 1, constant_values=False)
         inner = m[:-2, 1:-1] & m[2:, 1:-1] & m[1:-1, :-2] & m[1:-1, 2:]
         return cells[(m[1:-1, 1:-1] & ~inner).ravel()]
 
