@@ -38,7 +38,9 @@ async def test_focus_pioneer_reaches_the_office_goal_without_collision(tmp_path:
 @pytest.mark.slow
 @pytest.mark.timeout(900)
 async def test_edges_pioneer_explores_the_arena_without_collision(tmp_path: Path) -> None:
-    r = await run_explore("arena", "edges", 0, budget_cycles=EXPLORE_CYCLES, time_scale=2.0, state_dir=tmp_path)
+    # the run ends once it has seen what the test asks (the full acceptance goes on to 0.80)
+    r = await run_explore("arena", "edges", 0, budget_cycles=EXPLORE_CYCLES, time_scale=2.0, state_dir=tmp_path,
+                          stop_at=EXPLORE_COVERAGE)  # fmt: skip
     print(f"\narena/edges explore: coverage {r['coverage']:.3f} of the reachable free area, {r['collisions']} "
           f"collisions, {r['cycles']} cycles, {r['wall_time']:.0f} s ({r['reason']})")  # fmt: skip
     assert r["collisions"] == 0

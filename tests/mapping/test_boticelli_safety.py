@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -31,6 +32,7 @@ from mapping.stereo import StereoParams
 from mapping.types import Look, Pose2D
 
 INTR = BOTICELLI_INTRINSICS.scaled(320, 240)
+CELL = 0.01  # ground truth's grid for clearances [m]
 POSES = [
     Pose2D(1.94, 0.68, math.radians(80)),  # 0.6 m from the south wall
     Pose2D(1.85, 2.76, math.radians(34)),  # 0.45 m from the plain box's corner
@@ -82,9 +84,14 @@ def _worst_clearance(track: list[tuple[float, float, float]], **navpoly: float) 
     m = BoticelliMethod(dataclasses.replace(base, navpoly=dataclasses.replace(base.navpoly, **navpoly)), INTR)
     rng = np.random.default_rng(0)
     xy = np.array([(x, y) for x, y, _ in track])
-    lo, hi = xy.min(axis=0) - 1.2, xy.max(axis=0) + 1.2
-    g = np.mgrid[lo[0] : hi[0] : 0.01, lo[1] : hi[1] : 0.01].reshape(2, -1).T
-    occ = g[world.obstacle_at(g[:, 0], g[:, 1])]
+    lo = xy.min(axis=0) - 1.2
+    shape = tuple(np.ceil((xy.max(axis=0) + 1.2 - lo) / CELL).astype(int))
+    g = lo + CELL * np.stack(np.indices(shape), axis=-1)  # cell centres, [ix, iy]
+    solid = world.obstacle_at(g[..., 0], g[..., 1])
+    occ = g[solid]
+    # the distance of each cell centre to the nearest solid one, within a cell's diagonal of a
+    # point's true clearance: it picks the points to measure exactly
+    near = cv2.distanceTransform((~solid).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * CELL
     worst = np.inf
     for x, y, h in track:
         pose = Pose2D(x, y, math.radians(h))
@@ -95,7 +102,10 @@ def _worst_clearance(track: list[tuple[float, float, float]], **navpoly: float) 
         t = np.linspace(0.0, 1.0, 12)[:, None] * local.dist[None, :]
         a = pose.heading + local.angles[None, :]
         c = np.column_stack([(x + t * np.cos(a)).ravel(), (y + t * np.sin(a)).ravel()])
-        worst = min(worst, min(float(np.min(np.hypot(*(occ - q).T))) for q in c))
+        ix = np.clip(np.round((c - lo) / CELL).astype(int), 0, np.array(shape) - 1)
+        d = near[ix[:, 0], ix[:, 1]]
+        for q in c[d <= d.min() + 2 * CELL * math.sqrt(2)]:
+            worst = min(worst, float(np.min(np.hypot(*(occ - q).T))))
     return worst
 
 
