@@ -113,7 +113,9 @@ async def run_once(world: str, method: str, seed: int, *, budget_cycles: int, ti
         t, p = rec.truth, rec.plan
         target = [round(v, 3) for v in p.target] if p is not None and p.target is not None else None
         if t is not None:
-            track.append([round(t[0], 3), round(t[1], 3), round(math.degrees(t[2]), 1), p.reason if p else "", target])
+            odom = [round(rec.look.pose.x, 3), round(rec.look.pose.y, 3)]
+            track.append([round(t[0], 3), round(t[1], 3), round(math.degrees(t[2]), 1), p.reason if p else "", target,
+                          odom, _path_inside(rec), p.info.get("inside_polygon") if p else None])  # fmt: skip
         if on_record is not None:
             on_record(rec)
 
@@ -336,6 +338,26 @@ def _explore_line(r: dict[str, Any]) -> str:
             + (f", {r['stalls']} stalls given up" if r.get("stalls") else ""))  # fmt: skip
 
 
+def _path_inside(rec: CycleRecord) -> list[float] | None:
+    """Diagnostics: how far [m] the plan's path stays inside the cycle's navigation polygon (along
+    the path, and straight along its first direction)."""
+    from mapping.navpoly import inside_polygon
+
+    nav = next((u.navpoly for u in rec.updates.values() if u.navpoly is not None), None)
+    path = rec.plan.path if rec.plan is not None else np.zeros((0, 2))
+    if nav is None or len(nav.polygon) < 3 or len(path) < 2:
+        return None
+
+    def inside(pts: np.ndarray, arc: np.ndarray) -> float:
+        out = ~inside_polygon(pts, nav.polygon)
+        return float(arc[max(0, int(np.argmax(out)) - 1)]) if out.any() else float(arc[-1])
+
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    d = (path[1] - path[0]) / max(1e-9, float(np.hypot(*(path[1] - path[0]))))
+    s = np.arange(0.0, 1.5, 0.02)
+    return [round(inside(path, arc), 2), round(inside(path[0] + s[:, None] * d[None, :], s), 2)]
+
+
 def run_all(worlds: list[str], methods: list[str], seeds: range, budget: int, time_scale: float,
             jobs: int = 1) -> list[RunResult]:  # fmt: skip
     return _in_parallel(run_in_process, _run_line, worlds, methods, seeds, budget, time_scale, jobs)
@@ -378,6 +400,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--explore", action="store_true", help="explore mode: seen share of the reachable free area")
     ap.add_argument("--jobs", type=int, default=1, help="runs at once (each in its own process)")
     ap.add_argument("--failures", type=Path, help="failed runs with their per-cycle track (JSON lines)")
+    ap.add_argument("--tracks", type=Path, help="every run with its per-cycle track (JSON lines)")
     ap.add_argument("--one", metavar="WORLD,METHOD,SEED", help=argparse.SUPPRESS)  # a child of --jobs
     args = ap.parse_args(argv)
     from robotd.logs import setup_logging
@@ -400,14 +423,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.explore:
         explored = explore_all(worlds, methods, seeds, args.budget, args.time_scale, args.jobs)
         print(explore_table(explored))
-        failed = [r for r in explored if not (r["coverage"] >= EXPLORE_GOAL and r["collisions"] == 0)]
+        runs = [(r, r["coverage"] >= EXPLORE_GOAL and r["collisions"] == 0) for r in explored]
     else:
         results = run_all(worlds, methods, seeds, args.budget, args.time_scale, args.jobs)
         print(table(results))
-        failed = [dataclasses.asdict(r) for r in results if not (r.reached and r.collisions == 0)]
-    if args.failures is not None:
-        with args.failures.open("w") as f:
-            f.writelines(json.dumps(r) + "\n" for r in failed)
+        runs = [(dataclasses.asdict(r), r.reached and r.collisions == 0) for r in results]
+    for path, which in ((args.failures, [r for r, ok in runs if not ok]), (args.tracks, [r for r, _ in runs])):
+        if path is not None:
+            with path.open("w") as f:
+                f.writelines(json.dumps(r) + "\n" for r in which)
     return 0
 
 
