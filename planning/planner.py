@@ -322,16 +322,23 @@ class BoticelliPlanner:
                 # the polygon is all a camera-only robot knows to be free, and it allows no move
                 # nearer: as close as the robot can be sure of (the sonar's and obstacles' cases above)
                 return Plan(None, None, True, "goal reached (as close as the navigation polygon allows)", path, info)
-            why, best_here, toward = "no admissible move", False, None
+            why, best_here, toward, refused = "no admissible move", False, None, None
             att = scene.rewards.attractors
             if len(path) >= 2:
                 why = "the polygon bounds the next move to nothing"
                 if scene.explore and len(att):
                     near = _nearest(att, path[-1])
                     toward = (float(near[0]), float(near[1]))
+                elif not scene.explore and scene.limits.polygon is not None:
+                    out = ~points_in_polygon(path, scene.limits.polygon)
+                    if out.any():
+                        q = path[int(np.argmax(out))]
+                        refused = (float(q[0]), float(q[1]))
             elif not scene.limits.blocked(here[None, :], use_polygon=False)[0]:
                 why, best_here = "staying is best (value maximum)", True
-            return Plan(None, None, False, why, path, info, best_here=best_here, blocked_toward=toward)
+            return Plan(
+                None, None, False, why, path, info, best_here=best_here, blocked_toward=toward, refused_at=refused
+            )
         heading = None
         if np.isfinite(scene.facing).any():
             # a viewpoint (a feature's, a frontier point's) the move ends at: face what it looks at

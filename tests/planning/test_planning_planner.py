@@ -258,6 +258,8 @@ def test_a_polygon_closed_toward_the_goal_gives_the_best_move_inside_it() -> Non
     plan = BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), goal, np.zeros((0, 2)), navpoly=shut))
     assert plan.target is None and plan.reason == "the polygon bounds the next move to nothing"
     assert not plan.reached and plan.blocked_toward is None  # auto: the goal stays
+    # ... and names where the way the value leads leaves the polygon (for the cycle's barrier)
+    assert plan.refused_at is not None and 0.0 < plan.refused_at[0] <= 0.1 + 1e-9
     # exploring, the plan names the attractor the value leads to (for the cycle to give up)
     att = np.array([[3.0, 0.0], [-3.0, 2.0]])
     plan = BoticelliPlanner().plan(
@@ -440,3 +442,25 @@ def test_a_plan_that_stays_because_the_value_is_highest_here_says_so() -> None:
         inp(Pose2D(0, 0, 0), None, np.zeros((0, 2)), mode="explore", exploration_points=np.array([[2.0, 0.0]]))
     )
     assert on.target is not None and not on.best_here
+
+
+def test_a_barrier_where_the_polygon_refused_the_way_leads_the_robot_round() -> None:
+    """The polygon is open only behind to the sides (a plain wall ahead, nothing seen of it): every
+    move inside it loses value, so the robot stays, refused. With the cycle's barrier across the
+    refused way (robotd/cycle.py `_refused_barrier`) the value leads round it, inside the polygon."""
+    a = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    d = np.where((np.abs(a) > math.radians(95)) & (np.abs(a) < math.radians(140)), 1.0, 0.02)
+    nav = NavPolygon(
+        Pose2D(0, 0, 0), np.column_stack([d * np.cos(a), d * np.sin(a)]), np.zeros((0, 2)), np.zeros((0, 2))
+    )
+    goal = (3.0, 0.0)
+    plan = BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), goal, np.zeros((0, 2)), navpoly=nav))
+    assert plan.target is None and plan.refused_at is not None, plan.reason
+    x, y = plan.refused_at
+    ahead = math.hypot(x, y) + RADIUS
+    lat = np.linspace(-RADIUS, RADIUS, 9)
+    barrier = np.column_stack([ahead * np.ones(9), lat])  # the barrier across +x
+    plan = BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), goal, barrier, navpoly=nav))
+    assert plan.target is not None, plan.reason
+    tx, ty = plan.target
+    assert abs(ty) >= 0.2 and tx < 0 and inside_polygon(np.array([plan.target]), nav.polygon)[0]
