@@ -14,7 +14,9 @@ Obstacles are the obstacle points and, with a grid, its occupied cells.
 Departure: the navigation polygon bounds the executed step but is not a penalty in the value
 function. It only reaches 1 m from the robot and what lies beyond it is unknown rather than
 occupied; penalising it would shut the value inside the polygon, where a goal further away could
-not pull.
+not pull. Where the value's way leaves the polygon and no move is left, the plan names that place
+(`Plan.refused_at`) and the cycle puts a short-lived barrier there: a plain wall gives no depth,
+so the value function knows nothing to go round.
 """
 
 from __future__ import annotations
