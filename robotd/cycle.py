@@ -440,8 +440,10 @@ class Cycle:
         end of the floor, from one range, so no wall-foot points form) becomes a barrier across the
         way, a radius beyond (the polygon keeps the centre that far from it), for BARRIER_CYCLES
         cycles. Without it the value kept leading into the polygon's bound: a B12 in the cluttered
-        world's pocket west of the plain L toggled there for 25+ cycles. The paper's policy only
-        takes applicable actions; its value knows the obstacles from depth, which a plain wall lacks."""
+        world's pocket west of the plain L toggled there for 25+ cycles, and one started in that
+        pocket slid along the wall (8 and 10 contacts in 40 cycles; 4 and 4 with it, still not out).
+        The paper's policy only takes applicable actions; its value knows the obstacles from depth,
+        which a plain wall lacks."""
         dx, dy = at[0] - pose.x, at[1] - pose.y
         r = self.cfg.robot.radius
         n = self._add_barrier(pose.x, pose.y, math.atan2(dy, dx), math.hypot(dx, dy) + r, r)
