@@ -349,8 +349,9 @@ def _path_inside(rec: CycleRecord) -> list[float] | None:
         return None
 
     def inside(pts: np.ndarray, arc: np.ndarray) -> float:
-        out = ~inside_polygon(pts, nav.polygon)
-        return float(arc[max(0, int(np.argmax(out)) - 1)]) if out.any() else float(arc[-1])
+        # from the robot on (it may stand on the polygon's edge, where a star polygon's vertex is near it)
+        out = np.concatenate([[False], ~inside_polygon(pts[1:], nav.polygon)])
+        return float(arc[int(np.argmax(out)) - 1]) if out.any() else float(arc[-1])
 
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
     d = (path[1] - path[0]) / max(1e-9, float(np.hypot(*(path[1] - path[0]))))
