@@ -14,9 +14,7 @@ Obstacles are the obstacle points and, with a grid, its occupied cells.
 Departure: the navigation polygon bounds the executed step but is not a penalty in the value
 function. It only reaches 1 m from the robot and what lies beyond it is unknown rather than
 occupied; penalising it would shut the value inside the polygon, where a goal further away could
-not pull. Where the value's way leaves the polygon and no move is left, the plan names that place
-(`Plan.refused_at`) and the cycle puts a short-lived barrier there: a plain wall gives no depth,
-so the value function knows nothing to go round.
+not pull.
 """
 
 from __future__ import annotations
@@ -284,18 +282,15 @@ class BoticelliPlanner:
         path = rollout(value, reward, adm_path, here, p.policy, p.gamma, stop)
         target = choose_target(path, adm_step, inp.max_step, p.policy.min_target)
         inside = False
-        if len(path) >= 2 and scene.limits.polygon is not None and not _full_step(target, here, inp.max_step):
-            # the way the value leads leaves the navigation polygon before a full step (an unseen
-            # plain wall cuts it short there): the best move among those that stay inside it, as the
-            # paper's policy takes only the actions applicable in the navigable area, when it ends
-            # where the value is higher. A cycle costs the same scan however short its step: the
-            # short step to the polygon's edge made a third of the moves 0.1 m long (cluttered goal,
-            # by the partition), and standing still would only repeat the scan; from a step aside
-            # the camera sees the way from a new angle.
+        if target is None and len(path) >= 2 and scene.limits.polygon is not None:
+            # the way the value leads leaves the navigation polygon at once (an unseen plain wall
+            # cuts it short there): the best move among those that stay inside it, as the paper's
+            # policy takes only the actions applicable in the navigable area. Standing still would
+            # only repeat the same scan; from a step aside the camera sees the way from a new angle.
             inner = rollout(value, reward, adm_step, here, p.policy, p.gamma, stop)
-            alt = choose_target(inner, adm_step, inp.max_step, p.policy.min_target)
-            if alt is not None and (target is None or _better(value, alt, target)):
-                path, target, inside = inner, alt, True
+            target = choose_target(inner, adm_step, inp.max_step, p.policy.min_target)
+            if target is not None:
+                path, inside = inner, True
         self._pursue(scene, path if target is not None else np.zeros((0, 2)))
         if self._pursued is not None:
             info["pursued"] = (float(self._pursued[0]), float(self._pursued[1]))
@@ -324,23 +319,16 @@ class BoticelliPlanner:
                 # the polygon is all a camera-only robot knows to be free, and it allows no move
                 # nearer: as close as the robot can be sure of (the sonar's and obstacles' cases above)
                 return Plan(None, None, True, "goal reached (as close as the navigation polygon allows)", path, info)
-            why, best_here, toward, refused = "no admissible move", False, None, None
+            why, best_here, toward = "no admissible move", False, None
             att = scene.rewards.attractors
             if len(path) >= 2:
                 why = "the polygon bounds the next move to nothing"
                 if scene.explore and len(att):
                     near = _nearest(att, path[-1])
                     toward = (float(near[0]), float(near[1]))
-                elif not scene.explore and scene.limits.polygon is not None:
-                    out = ~points_in_polygon(path, scene.limits.polygon)
-                    if out.any():
-                        q = path[int(np.argmax(out))]
-                        refused = (float(q[0]), float(q[1]))
             elif not scene.limits.blocked(here[None, :], use_polygon=False)[0]:
                 why, best_here = "staying is best (value maximum)", True
-            return Plan(
-                None, None, False, why, path, info, best_here=best_here, blocked_toward=toward, refused_at=refused
-            )
+            return Plan(None, None, False, why, path, info, best_here=best_here, blocked_toward=toward)
         heading = None
         if np.isfinite(scene.facing).any():
             # a viewpoint (a feature's, a frontier point's) the move ends at: face what it looks at
@@ -409,16 +397,6 @@ def make_planner(name: str, params: dict[str, Any] | None = None) -> Planner:
         raise ValueError(f"planning.planner: must be 'grid' or 'aln', got {name!r}")
     kind: Kind = "grid" if name == "grid" else "aln"
     return BoticelliPlanner(params_from_dict(params or {}), kind)
-
-
-def _full_step(target: F64 | None, here: F64, max_step: float) -> bool:
-    return target is not None and float(np.hypot(*(target - here))) >= max_step - 1e-6
-
-
-def _better(value: ValueFn, a: F64, b: F64) -> bool:
-    """The value is higher at `a` than at `b`."""
-    v = value(np.array([a, b]))
-    return bool(v[0] > v[1])
 
 
 def _nearest(points: F64, xy: F64) -> F64:

@@ -42,8 +42,6 @@ class Plan:
     best_here: bool = False  # no move because the value is highest where the robot stands
     # explore, no move: the attractor the value leads to, which no admissible move goes toward [m]
     blocked_toward: tuple[float, float] | None = None
-    # auto, no move: where the way the value leads leaves the navigation polygon [m]
-    refused_at: tuple[float, float] | None = None
 
 
 class Planner(Protocol):

@@ -285,8 +285,6 @@ class Cycle:
         if plan.target is not None:
             self._no_way = self._boxed = 0
             return plan
-        if plan.refused_at is not None:
-            self._refused_barrier(pose, plan.refused_at)
         self._no_way += 1
         if self._no_way < NO_WAY_EXPLORE:
             return plan
@@ -422,32 +420,13 @@ class Cycle:
             half = self.cfg.robot.radius
         else:
             return
-        n = self._add_barrier(st.x, st.y, st.heading, ahead, half)
+        n = int(2 * half / BLOCK_SPACING) + 1
+        c, s = math.cos(st.heading), math.sin(st.heading)
+        lat = np.linspace(-half, half, n)
+        pts = np.column_stack([st.x + c * ahead - s * lat, st.y + s * ahead + c * lat])
+        self.barriers.append((self.cycles, pts))
         self.event("blocked_barrier", {"ahead": round(ahead, 3), "points": n})
         self._goal_by_sonar(st.x, st.y, st.heading, ahead)
-
-    def _add_barrier(self, x: float, y: float, heading: float, ahead: float, half: float) -> int:
-        """A barrier across `heading` from (x, y), `ahead` out and `half` to either side [m]; its point count."""
-        n = int(2 * half / BLOCK_SPACING) + 1
-        c, s = math.cos(heading), math.sin(heading)
-        lat = np.linspace(-half, half, n)
-        self.barriers.append((self.cycles, np.column_stack([x + c * ahead - s * lat, y + s * ahead + c * lat])))
-        return n
-
-    def _refused_barrier(self, pose: Pose2D, at: tuple[float, float]) -> None:
-        """The way to the goal the value leads leaves the navigation polygon at `at` and no move is
-        left: what bounds the polygon there (unknown to the camera: a plain wall it sees only as the
-        end of the floor, from one range, so no wall-foot points form) becomes a barrier across the
-        way, a radius beyond (the polygon keeps the centre that far from it), for BARRIER_CYCLES
-        cycles. Without it the value kept leading into the polygon's bound: a B12 in the cluttered
-        world's pocket west of the plain L toggled there for 25+ cycles, and one started in that
-        pocket slid along the wall (8 and 10 contacts in 40 cycles; 4 and 4 with it, still not out).
-        The paper's policy only takes applicable actions; its value knows the obstacles from depth,
-        which a plain wall lacks."""
-        dx, dy = at[0] - pose.x, at[1] - pose.y
-        r = self.cfg.robot.radius
-        n = self._add_barrier(pose.x, pose.y, math.atan2(dy, dx), math.hypot(dx, dy) + r, r)
-        self.event("refused_barrier", {"x": round(at[0], 3), "y": round(at[1], 3), "points": n})
 
     def _goal_by_sonar(self, x: float, y: float, heading: float, ahead: float) -> None:
         """Blocked facing the goal, with the echo where the goal post's near face should be (within

@@ -11,7 +11,6 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mapping.navpoly import inside_polygon
 from mapping.types import Feature, NavPolygon, OccupancyGrid, Pose2D
 from planning.planner import BoticelliPlanner, PlannerParams, make_planner, params_from_dict
 from planning.types import Plan, PlanInput
@@ -216,25 +215,14 @@ def test_occupied_grid_cells_are_obstacles() -> None:
 
 def test_navigation_polygon_bounds_the_step() -> None:
     a = np.linspace(-math.pi, math.pi, 360, endpoint=False)
-    none = np.zeros((0, 2))
-
-    def plan_in(d: np.ndarray) -> tuple[Plan, NavPolygon]:
-        nav = NavPolygon(Pose2D(0, 0, 0), np.column_stack([d * np.cos(a), d * np.sin(a)]), none, none)
-        return BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), (3.0, 0.0), none, navpoly=nav)), nav
-
-    # short all round: a short step toward the goal at +x
-    plan, _ = plan_in(np.where(np.abs(a) < 0.4, 0.1, 0.12))
+    d = np.where(np.abs(a) < 0.4, 0.1, 1.0)  # short toward the goal at +x
+    nav = NavPolygon(
+        Pose2D(0, 0, 0), np.column_stack([d * np.cos(a), d * np.sin(a)]), np.zeros((0, 2)), np.zeros((0, 2))
+    )
+    plan = BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), (3.0, 0.0), np.zeros((0, 2)), navpoly=nav))
     assert plan.target is not None
-    assert 0.04 <= math.hypot(*plan.target) <= 0.12 + 1e-9 and plan.target[0] > 0.08
-    # short toward the goal, open beside it: a full step aside, inside the polygon, that ends
-    # nearer the goal than the short one (a cycle costs one scan whatever its step)
-    plan, nav = plan_in(np.where(np.abs(a) < 0.4, 0.1, 1.0))
-    assert plan.target is not None and plan.info["inside_polygon"]
-    tx, ty = plan.target
-    assert math.hypot(tx, ty) == pytest.approx(0.3, abs=0.01)
-    assert inside_polygon(np.array([plan.target]), nav.polygon)[0]
-    assert math.hypot(3.0 - tx, ty) < 3.0 - 0.1 - 0.1
-    assert inside_polygon(plan.path[1:], nav.polygon).all()  # the path shown is the one taken
+    assert math.hypot(*plan.target) <= 0.1 + 1e-9
+    assert len(plan.path) > 2 and float(np.max(plan.path[:, 0])) > 0.5  # the path runs on beyond
 
 
 def test_a_polygon_closed_toward_the_goal_gives_the_best_move_inside_it() -> None:
@@ -258,8 +246,6 @@ def test_a_polygon_closed_toward_the_goal_gives_the_best_move_inside_it() -> Non
     plan = BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), goal, np.zeros((0, 2)), navpoly=shut))
     assert plan.target is None and plan.reason == "the polygon bounds the next move to nothing"
     assert not plan.reached and plan.blocked_toward is None  # auto: the goal stays
-    # ... and names where the way the value leads leaves the polygon (for the cycle's barrier)
-    assert plan.refused_at is not None and 0.0 < plan.refused_at[0] <= 0.1 + 1e-9
     # exploring, the plan names the attractor the value leads to (for the cycle to give up)
     att = np.array([[3.0, 0.0], [-3.0, 2.0]])
     plan = BoticelliPlanner().plan(
@@ -442,25 +428,3 @@ def test_a_plan_that_stays_because_the_value_is_highest_here_says_so() -> None:
         inp(Pose2D(0, 0, 0), None, np.zeros((0, 2)), mode="explore", exploration_points=np.array([[2.0, 0.0]]))
     )
     assert on.target is not None and not on.best_here
-
-
-def test_a_barrier_where_the_polygon_refused_the_way_leads_the_robot_round() -> None:
-    """The polygon is open only behind to the sides (a plain wall ahead, nothing seen of it): every
-    move inside it loses value, so the robot stays, refused. With the cycle's barrier across the
-    refused way (robotd/cycle.py `_refused_barrier`) the value leads round it, inside the polygon."""
-    a = np.linspace(-math.pi, math.pi, 360, endpoint=False)
-    d = np.where((np.abs(a) > math.radians(95)) & (np.abs(a) < math.radians(140)), 1.0, 0.02)
-    nav = NavPolygon(
-        Pose2D(0, 0, 0), np.column_stack([d * np.cos(a), d * np.sin(a)]), np.zeros((0, 2)), np.zeros((0, 2))
-    )
-    goal = (3.0, 0.0)
-    plan = BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), goal, np.zeros((0, 2)), navpoly=nav))
-    assert plan.target is None and plan.refused_at is not None, plan.reason
-    x, y = plan.refused_at
-    ahead = math.hypot(x, y) + RADIUS
-    lat = np.linspace(-RADIUS, RADIUS, 9)
-    barrier = np.column_stack([ahead * np.ones(9), lat])  # the barrier across +x
-    plan = BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), goal, barrier, navpoly=nav))
-    assert plan.target is not None, plan.reason
-    tx, ty = plan.target
-    assert abs(ty) >= 0.2 and tx < 0 and inside_polygon(np.array([plan.target]), nav.polygon)[0]

@@ -124,23 +124,3 @@ def test_going_to_a_goal_the_robot_explores_for_a_way_and_gives_up_what_it_canno
     toward = Plan((0.3, 0.0), reason="toward the goal")
     assert c._way_to_goal(here, toward, lambda: explore(boxed)) is toward and len(explored) == 3
     assert c._way_to_goal(here, no_way, lambda: explore(boxed)) is no_way and len(explored) == 3
-
-
-def test_a_way_to_the_goal_the_polygon_refuses_is_a_barrier_for_a_while() -> None:
-    """The value led out of the polygon and no move was left: a barrier across that way, a radius
-    beyond where it left, among the plan's obstacle points until it expires."""
-    from planning.types import Plan
-    from robotd.cycle import BARRIER_CYCLES
-
-    c, events = _exploring()
-    c.set_goal(5.0, 0.0)
-    refused = Plan(None, reason="the polygon bounds the next move to nothing", refused_at=(0.0, 0.1))
-    c._way_to_goal(Pose2D(0.0, 0.0, 0.0), refused, lambda: refused)
-    r = c.cfg.robot.radius
-    pts = c._obstacles_now()
-    assert np.allclose(pts[:, 1], 0.1 + r) and np.isclose(pts[:, 0].min(), -r) and np.isclose(pts[:, 0].max(), r)
-    assert [k for k, _ in events] == ["refused_barrier"]
-    c.cycles += BARRIER_CYCLES - 1
-    assert len(c._obstacles_now()) == len(pts)
-    c.cycles += 1
-    assert len(c._obstacles_now()) == 0
