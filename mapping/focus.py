@@ -381,7 +381,7 @@ def blob_analysis(mask: BoolA, min_area: int) -> tuple[NDArray[np.int32], tuple[
         if area >= min_area:
             keep[i] = len(blobs) + 1
             blobs.append(Blob(len(blobs) + 1, area, x, y, bw, bh))
-    return keep[labels], tuple(blobs), n - 1 - len(blobs)
+    return keep[np.asarray(labels)], tuple(blobs), n - 1 - len(blobs)
 
 
 @dataclass(frozen=True, slots=True)
@@ -537,7 +537,7 @@ def column_evidence(
         core = np.asarray(dist > spill)
         n, labels = cv2.connectedComponents(m8, connectivity=8, ltype=cv2.CV_32S)
         has_core = np.bincount(labels[core], minlength=n) > 0
-        coreless = obstacle & ~has_core[labels]
+        coreless = obstacle & ~has_core[np.asarray(labels)]
     else:
         core = obstacle
         coreless = np.zeros_like(obstacle)
