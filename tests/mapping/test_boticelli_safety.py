@@ -75,13 +75,12 @@ def test_office_polygons_never_contain_obstacles() -> None:
     assert min(areas) > 0.1  # not safe by being empty
 
 
-def _worst_clearance(track: list[tuple[float, float, float]], **navpoly: float) -> float:
+def _worst_clearance(track: list[tuple[float, float, float]], world_path: str = "config/worlds/office.yaml") -> float:
     """Scans at each true pose (x, y, heading [deg]) of an explore run's track, in order: the
-    smallest clearance from the office's obstacles of a robot centre anywhere each polygon allows."""
-    world = load_world("config/worlds/office.yaml")
+    smallest clearance from the world's obstacles of a robot centre anywhere each polygon allows."""
+    world = load_world(world_path)
     renderer = Renderer(world, INTR)
-    base = BoticelliParams(stereo=StereoParams(reduce=2))
-    m = BoticelliMethod(dataclasses.replace(base, navpoly=dataclasses.replace(base.navpoly, **navpoly)), INTR)
+    m = BoticelliMethod(BoticelliParams(stereo=StereoParams(reduce=2)), INTR)
     rng = np.random.default_rng(0)
     xy = np.array([(x, y) for x, y, _ in track])
     lo = xy.min(axis=0) - 1.2
@@ -142,5 +141,45 @@ EAST_WALL_TRACKS = {
 def test_a_robot_edging_by_a_plain_wall_keeps_its_body_off_the_floor_no_scan_saw(run: str) -> None:
     gap = _worst_clearance(EAST_WALL_TRACKS[run])
     print(f"\nworst clearance {gap:.3f} m")
-    # within 2 cm of touching: the wall's foot is seen a few cm off (the body margin takes that)
-    assert gap >= BOTICELLI_RADIUS - 0.02, gap
+    # within 3 cm of touching: the wall's foot is seen a few cm off (the body margin takes that). The
+    # figures move with the platform's floating point (the scans feed an ALN fit): east 0.185-0.207,
+    # dither 0.179-0.194 m on two machines and numpy 2.2-2.4; the faults were 0.075 and 0.003
+    assert gap >= BOTICELLI_RADIUS - 0.03, gap
+
+
+# First scans (nothing remembered) at poses whose nearest obstacle is 0.85-1.1 m from the centre:
+# the camera saw the floor up to everything within the polygon's reach (cap 1 m plus the radius).
+# Of 18 such poses drawn at random in cluttered, office and arena, 17 kept the body off everything
+# (the 18th 6 cm in, by the vertically striped partition, which gives no depth).
+CLEAR_STARTS = [
+    ("config/worlds/cluttered.yaml", (7.35, 2.38, -5.0)),
+    ("config/worlds/office.yaml", (1.33, 1.80, -78.0)),
+    ("config/worlds/arena.yaml", (1.97, 4.94, -109.0)),
+]
+# ... and 0.15-0.2 m from a plain wall, inside the floor's blind zone (0.82 m from the PTU axis): the
+# first scan cannot tell the wall from floor (no depth on it, no floor seen before it), and its
+# polygon lets the body 0.15 m in. 9 of 12 random poses 0.3-0.6 m from an obstacle let it in. Taking
+# that floor as unknown leaves no move from the start (a third of the directions have no depth point);
+# a B12 is started clear of its blind zone (README, "Running against a real robot").
+NEAR_STARTS = [
+    ("config/worlds/cluttered.yaml", (6.1, 6.0, 20.0)),  # the pocket west of the L, 0.15 m off its leg
+    ("config/worlds/office.yaml", (3.09, 0.37, 118.0)),  # by the south wall
+]
+
+
+def _start_id(v: object) -> str:
+    """The world's name for a test id (the pose is in the lists above)."""
+    return v.rsplit("/", 1)[-1].removesuffix(".yaml") if isinstance(v, str) else ""
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("world,pose", CLEAR_STARTS, ids=_start_id)
+def test_a_first_scan_started_clear_of_the_blind_zone_keeps_the_body_off(world: str, pose: tuple) -> None:
+    assert _worst_clearance([pose], world) >= BOTICELLI_RADIUS - 0.02
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.xfail(strict=True, reason="a plain wall inside the first scan's blind zone is not seen (README)")
+@pytest.mark.parametrize("world,pose", NEAR_STARTS, ids=_start_id)
+def test_a_first_scan_beside_a_plain_wall_keeps_the_body_off(world: str, pose: tuple) -> None:
+    assert _worst_clearance([pose], world) >= BOTICELLI_RADIUS - 0.05
