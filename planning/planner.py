@@ -282,15 +282,18 @@ class BoticelliPlanner:
         path = rollout(value, reward, adm_path, here, p.policy, p.gamma, stop)
         target = choose_target(path, adm_step, inp.max_step, p.policy.min_target)
         inside = False
-        if target is None and len(path) >= 2 and scene.limits.polygon is not None:
-            # the way the value leads leaves the navigation polygon at once (an unseen plain wall
-            # cuts it short there): the best move among those that stay inside it, as the paper's
-            # policy takes only the actions applicable in the navigable area. Standing still would
-            # only repeat the same scan; from a step aside the camera sees the way from a new angle.
+        if len(path) >= 2 and scene.limits.polygon is not None and not _full_step(target, here, inp.max_step):
+            # the way the value leads leaves the navigation polygon before a full step (an unseen
+            # plain wall cuts it short there): the best move among those that stay inside it, as the
+            # paper's policy takes only the actions applicable in the navigable area, when it ends
+            # where the value is higher. A cycle costs the same scan however short its step: the
+            # short step to the polygon's edge made a third of the moves 0.1 m long (cluttered goal,
+            # by the partition), and standing still would only repeat the scan; from a step aside
+            # the camera sees the way from a new angle.
             inner = rollout(value, reward, adm_step, here, p.policy, p.gamma, stop)
-            target = choose_target(inner, adm_step, inp.max_step, p.policy.min_target)
-            if target is not None:
-                path, inside = inner, True
+            alt = choose_target(inner, adm_step, inp.max_step, p.policy.min_target)
+            if alt is not None and (target is None or _better(value, alt, target)):
+                path, target, inside = inner, alt, True
         self._pursue(scene, path if target is not None else np.zeros((0, 2)))
         if self._pursued is not None:
             info["pursued"] = (float(self._pursued[0]), float(self._pursued[1]))
@@ -397,6 +400,16 @@ def make_planner(name: str, params: dict[str, Any] | None = None) -> Planner:
         raise ValueError(f"planning.planner: must be 'grid' or 'aln', got {name!r}")
     kind: Kind = "grid" if name == "grid" else "aln"
     return BoticelliPlanner(params_from_dict(params or {}), kind)
+
+
+def _full_step(target: F64 | None, here: F64, max_step: float) -> bool:
+    return target is not None and float(np.hypot(*(target - here))) >= max_step - 1e-6
+
+
+def _better(value: ValueFn, a: F64, b: F64) -> bool:
+    """The value is higher at `a` than at `b`."""
+    v = value(np.array([a, b]))
+    return bool(v[0] > v[1])
 
 
 def _nearest(points: F64, xy: F64) -> F64:

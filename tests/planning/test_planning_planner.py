@@ -11,6 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from mapping.navpoly import inside_polygon
 from mapping.types import Feature, NavPolygon, OccupancyGrid, Pose2D
 from planning.planner import BoticelliPlanner, PlannerParams, make_planner, params_from_dict
 from planning.types import Plan, PlanInput
@@ -215,14 +216,25 @@ def test_occupied_grid_cells_are_obstacles() -> None:
 
 def test_navigation_polygon_bounds_the_step() -> None:
     a = np.linspace(-math.pi, math.pi, 360, endpoint=False)
-    d = np.where(np.abs(a) < 0.4, 0.1, 1.0)  # short toward the goal at +x
-    nav = NavPolygon(
-        Pose2D(0, 0, 0), np.column_stack([d * np.cos(a), d * np.sin(a)]), np.zeros((0, 2)), np.zeros((0, 2))
-    )
-    plan = BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), (3.0, 0.0), np.zeros((0, 2)), navpoly=nav))
+    none = np.zeros((0, 2))
+
+    def plan_in(d: np.ndarray) -> tuple[Plan, NavPolygon]:
+        nav = NavPolygon(Pose2D(0, 0, 0), np.column_stack([d * np.cos(a), d * np.sin(a)]), none, none)
+        return BoticelliPlanner().plan(inp(Pose2D(0, 0, 0), (3.0, 0.0), none, navpoly=nav)), nav
+
+    # short all round: a short step toward the goal at +x
+    plan, _ = plan_in(np.where(np.abs(a) < 0.4, 0.1, 0.12))
     assert plan.target is not None
-    assert math.hypot(*plan.target) <= 0.1 + 1e-9
-    assert len(plan.path) > 2 and float(np.max(plan.path[:, 0])) > 0.5  # the path runs on beyond
+    assert 0.04 <= math.hypot(*plan.target) <= 0.12 + 1e-9 and plan.target[0] > 0.08
+    # short toward the goal, open beside it: a full step aside, inside the polygon, that ends
+    # nearer the goal than the short one (a cycle costs one scan whatever its step)
+    plan, nav = plan_in(np.where(np.abs(a) < 0.4, 0.1, 1.0))
+    assert plan.target is not None and plan.info["inside_polygon"]
+    tx, ty = plan.target
+    assert math.hypot(tx, ty) == pytest.approx(0.3, abs=0.01)
+    assert inside_polygon(np.array([plan.target]), nav.polygon)[0]
+    assert math.hypot(3.0 - tx, ty) < 3.0 - 0.1 - 0.1
+    assert inside_polygon(plan.path[1:], nav.polygon).all()  # the path shown is the one taken
 
 
 def test_a_polygon_closed_toward_the_goal_gives_the_best_move_inside_it() -> None:
