@@ -216,7 +216,9 @@ async def run_explore(world: str, method: str, seed: int, *, budget_cycles: int,
     daemon = Daemon(cfg)
     t0 = time.monotonic()
     covered = asyncio.Event()
-    # per cycle: true pose (x, y [m], heading [deg]), plan reason, target (odometry), collisions so far
+    # per cycle: true pose (x, y [m], heading [deg]), plan reason, target (odometry), collisions so far, odometry
+    # pose, the attractor pursued and every attractor with its weight (odometry), seen share so far (of the
+    # LOOK before: it is counted after the row)
     track: list[list[Any]] = []
 
     def on_record(rec: Any) -> None:
@@ -225,8 +227,16 @@ async def run_explore(world: str, method: str, seed: int, *, budget_cycles: int,
         t, p = rec.truth, rec.plan
         target = [round(v, 3) for v in p.target] if p is not None and p.target is not None else None
         body = daemon.devices.sim.body if daemon.devices is not None and daemon.devices.sim is not None else None
+        inp = daemon.cycle.last_input if daemon.cycle is not None else None
+        pursued = p.info.get("pursued") if p is not None else None
+        attract: list[list[float]] = []
+        if inp is not None and inp.exploration_weights is not None:
+            attract = np.round(np.column_stack([inp.exploration_points, inp.exploration_weights]), 2).tolist()
+        odom = [round(rec.look.pose.x, 3), round(rec.look.pose.y, 3)]
         track.append([round(t[0], 3), round(t[1], 3), round(math.degrees(t[2]), 1), p.reason if p else "", target,
-                      body.collisions if body is not None else -1])  # fmt: skip
+                      body.collisions if body is not None else -1, odom,
+                      [round(v, 3) for v in pursued] if pursued else None, attract,
+                      round(np.count_nonzero(seen & reach) / n_reach, 3)])  # fmt: skip
         for v in rec.look.views[:: max(1, len(rec.look.views) // 15)]:
             cam = camera_pose(rec.truth[0], rec.truth[1], rec.truth[2], v.mount, v.pan, v.tilt)
             seen[...] |= visible_free(w, cam, v.intrinsics, res, origin, reach.shape, max_range=5.0)

@@ -157,6 +157,7 @@ class Cycle:
         self._boxed = 0  # consecutive explore plans with no admissible move toward the attractor they lead to
         self.latest: dict[str, MapUpdate] = {}
         self.latest_plan: Plan | None = None
+        self.last_input: PlanInput | None = None  # what the planner was last given (acceptance tracks it)
         self.cycles = 0
         self._last_publish = -math.inf
         self._last_map_cycle = -math.inf
@@ -261,7 +262,8 @@ class Cycle:
         if self.planner is not None and mode in ("auto", "explore"):
             t0 = time.perf_counter()
             planner = self.planner
-            plan = planner.plan(self._plan_input(look.pose, mode, updates))
+            self.last_input = self._plan_input(look.pose, mode, updates)
+            plan = planner.plan(self.last_input)
             if mode == "auto":
                 plan = self._way_to_goal(
                     look.pose, plan, lambda: planner.plan(self._plan_input(look.pose, "explore", updates))
