@@ -564,11 +564,8 @@ class Cycle:
         feats = tuple(f for u in updates.values() for f in u.features)
         attract = np.vstack([self.exploration, self.frontier_views])
         headings = np.concatenate([np.full(len(self.exploration), np.nan), self.frontier_headings])
-        # an attractor pulls by how much unseen floor lies round it (a speck behind a box, little): a
-        # frontier point, and a Boticelli exploration point too (the paper's cones are all alike). Its
-        # polygons' rims by plain walls and the pillar stay unexplored for the method, and at weight 1
-        # their sum held the robot in a room the camera had seen (office explore)
-        weights = self.coverage.gain(np.vstack([self.exploration, self.frontier]))
+        # a frontier point pulls by how much unseen floor lies round it (a speck behind a box, little)
+        weights = np.concatenate([np.ones(len(self.exploration)), self.coverage.gain(self.frontier)])
         region = np.array(self.cfg.planning.explore_region, dtype=np.float64).reshape(-1, 2)
         if len(region) and len(attract):
             inside = inside_polygon(attract, region)
