@@ -62,6 +62,9 @@ BARRIER_CYCLES = 10
 CONTACT_GAP = 0.02  # [m] a contact barrier this far beyond the body's front
 NO_WAY_EXPLORE = 2  # auto-mode cycles without a way to the goal before exploring for one
 BOXED_GIVE_UP = 2  # explore plans in a row with no admissible move toward an attractor: it is given up
+# [m] ... in explore mode with the attractors this near it: given up one by one, those behind the office's
+# plain north wall held a B12 boxed in its north-west corner for 23 of 80 cycles
+BOXED_RADIUS = 1.0
 WALL_CLEARANCE = 0.8  # of the radius: the ways round the sonar's walls keep this from them (cells, drift)
 POLYGONS_KEPT = 200  # navigation polygons that mark where exploration points are old news
 # a frontier point is given up once this many LOOKs saw it from within FRONTIER_NEAR and the floor
@@ -274,7 +277,7 @@ class Cycle:
                 here = np.array([look.pose.x, look.pose.y])
                 self.coverage.give_up(self.frontier[np.hypot(*(self.frontier - here).T) <= FRONTIER_REACH])
             if mode == "explore":
-                self._watch_boxed_in(look.pose, plan)
+                self._watch_boxed_in(look.pose, plan, BOXED_RADIUS)
                 self._watch_progress(look.pose, plan)
             timings["plan"] = time.perf_counter() - t0
         return updates, plan, timings
@@ -298,18 +301,22 @@ class Cycle:
             return plan
         return dataclasses.replace(alt, reason=f"no way to the goal ({plan.reason}): exploring")
 
-    def _watch_boxed_in(self, pose: Pose2D, plan: Plan) -> None:
+    def _watch_boxed_in(self, pose: Pose2D, plan: Plan, radius: float = 0.0) -> None:
         """The attractor the value leads to where no admissible move goes is given up at the
-        `BOXED_GIVE_UP`th plan in a row that says so: standing still, the robot repeats the same scan
-        and gets the same plan (office, B12 in the corridor by the room's wall: 34 cycles still,
-        no attractor pursued for the progress watch to give up)."""
+        `BOXED_GIVE_UP`th plan in a row that says so, with the attractors within `radius` [m] of it:
+        standing still, the robot repeats the same scan and gets the same plan (office, B12 in the
+        corridor by the room's wall: 34 cycles still, no attractor pursued for the progress watch to
+        give up)."""
         if plan.blocked_toward is None:
             self._boxed = 0
             return
         self._boxed += 1
         if self._boxed >= BOXED_GIVE_UP:
             self._boxed = 0
-            self._give_up(np.array([plan.blocked_toward]))
+            q = np.array(plan.blocked_toward)
+            att = np.vstack([self.exploration, self.frontier_views])
+            near = att[np.hypot(*(att - q).T) <= radius] if len(att) else att
+            self._give_up(np.vstack([q[None, :], near]))
             toward = [round(v, 3) for v in plan.blocked_toward]
             self.event("explore_boxed_in", {"x": round(pose.x, 3), "y": round(pose.y, 3), "toward": toward})
 

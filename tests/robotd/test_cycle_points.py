@@ -95,6 +95,20 @@ def test_the_attractor_no_admissible_move_goes_toward_is_given_up_at_the_second_
     assert [k for k, _ in events] == ["explore_boxed_in"] and events[0][1]["toward"] == [0.5, 0.0]
 
 
+def test_exploring_a_boxed_in_robot_gives_up_the_attractors_round_the_one_it_cannot_move_toward() -> None:
+    """Given up one by one, the frontier behind a plain wall held a B12 in a corner for 23 cycles."""
+    from planning.types import Plan
+    from robotd.cycle import BOXED_RADIUS
+
+    c, _ = _exploring()
+    c.exploration = np.array([[0.5, 0.6], [0.5, 0.5 + BOXED_RADIUS + 0.1], [-0.5, 0.3]])
+    boxed = Plan(None, reason="the polygon bounds the next move to nothing", blocked_toward=(0.6, 0.0))
+    for _ in range(2):
+        c._watch_boxed_in(Pose2D(0.0, 0.0, 0.0), boxed, BOXED_RADIUS)
+    assert c.coverage.tried(c.frontier).tolist() == [255, 0]  # the view at (-0.5, 0) is 1.1 m off: kept
+    assert c.exploration.tolist() == [[0.5, 0.5 + BOXED_RADIUS + 0.1], [-0.5, 0.3]]
+
+
 def test_going_to_a_goal_the_robot_explores_for_a_way_and_gives_up_what_it_cannot_move_toward() -> None:
     """Auto mode: from the second plan in a row with no move toward the goal the robot explores; an
     attractor the exploring cannot move toward either is given up as in explore mode (cluttered, by a
