@@ -63,7 +63,8 @@ CONTACT_GAP = 0.02  # [m] a contact barrier this far beyond the body's front
 NO_WAY_EXPLORE = 2  # auto-mode cycles without a way to the goal before exploring for one
 BOXED_GIVE_UP = 2  # explore plans in a row with no admissible move toward an attractor: it is given up
 # [m] ... in explore mode with the attractors this near it: given up one by one, those behind the office's
-# plain north wall held a B12 boxed in its north-west corner for 23 of 80 cycles
+# plain north wall held a B12 boxed in its north-west corner for 23 of 80 cycles (office explore, seeds 0-7:
+# 5/8 reach 0.80 with it, 3/8 on the same command before)
 BOXED_RADIUS = 1.0
 WALL_CLEARANCE = 0.8  # of the radius: the ways round the sonar's walls keep this from them (cells, drift)
 POLYGONS_KEPT = 200  # navigation polygons that mark where exploration points are old news
