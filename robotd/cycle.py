@@ -41,6 +41,7 @@ from mapping.types import (
 )
 from planning.coverage import FloorCoverage, floor_band
 from planning.progress import ExploreProgress
+from planning.retreat import retreat_index
 from planning.rewards import occupied_points, thin_points
 from planning.types import Plan, PlanInput, Planner
 from robotd import payloads
@@ -66,6 +67,11 @@ BOXED_GIVE_UP = 2  # explore plans in a row with no admissible move toward an at
 # plain north wall held a B12 boxed in its north-west corner for 23 of 80 cycles (office explore, seeds 0-7:
 # 5/8 reach 0.80 with it, 3/8 on the same command before)
 BOXED_RADIUS = 1.0
+# [m] ... and backs out this far along the path it drove (planning/retreat.py), its chord within
+# RETREAT_TOLERANCE of that path: against a wall no move at all may be admissible
+RETREAT_BACK = 0.5
+RETREAT_TOLERANCE = 0.1
+TRAIL_KEPT = 20  # LOOK positions the retreat may back along
 WALL_CLEARANCE = 0.8  # of the radius: the ways round the sonar's walls keep this from them (cells, drift)
 POLYGONS_KEPT = 200  # navigation polygons that mark where exploration points are old news
 # a frontier point is given up once this many LOOKs saw it from within FRONTIER_NEAR and the floor
@@ -159,6 +165,7 @@ class Cycle:
             base.subscribe(self._on_base_report)
         self._no_way = 0  # consecutive auto-mode plans with no move toward the goal
         self._boxed = 0  # consecutive explore plans with no admissible move toward the attractor they lead to
+        self._trail: deque[tuple[float, float]] = deque(maxlen=TRAIL_KEPT)  # LOOK positions (odometry)
         self.latest: dict[str, MapUpdate] = {}
         self.latest_plan: Plan | None = None
         self.last_input: PlanInput | None = None  # what the planner was last given (acceptance tracks it)
@@ -263,6 +270,7 @@ class Cycle:
             self._look_for_goal(look)
             timings["goal_detect"] = time.perf_counter() - t0
         plan = None
+        self._trail.append((look.pose.x, look.pose.y))
         if self.planner is not None and mode in ("auto", "explore"):
             t0 = time.perf_counter()
             planner = self.planner
@@ -278,7 +286,8 @@ class Cycle:
                 here = np.array([look.pose.x, look.pose.y])
                 self.coverage.give_up(self.frontier[np.hypot(*(self.frontier - here).T) <= FRONTIER_REACH])
             if mode == "explore":
-                self._watch_boxed_in(look.pose, plan, BOXED_RADIUS)
+                if self._watch_boxed_in(look.pose, plan, BOXED_RADIUS):
+                    plan = self._retreat(plan)
                 self._watch_progress(look.pose, plan)
             timings["plan"] = time.perf_counter() - t0
         return updates, plan, timings
@@ -302,15 +311,15 @@ class Cycle:
             return plan
         return dataclasses.replace(alt, reason=f"no way to the goal ({plan.reason}): exploring")
 
-    def _watch_boxed_in(self, pose: Pose2D, plan: Plan, radius: float = 0.0) -> None:
+    def _watch_boxed_in(self, pose: Pose2D, plan: Plan, radius: float = 0.0) -> bool:
         """The attractor the value leads to where no admissible move goes is given up at the
         `BOXED_GIVE_UP`th plan in a row that says so, with the attractors within `radius` [m] of it:
         standing still, the robot repeats the same scan and gets the same plan (office, B12 in the
         corridor by the room's wall: 34 cycles still, no attractor pursued for the progress watch to
-        give up)."""
+        give up). True when it gave up."""
         if plan.blocked_toward is None:
             self._boxed = 0
-            return
+            return False
         self._boxed += 1
         if self._boxed >= BOXED_GIVE_UP:
             self._boxed = 0
@@ -320,6 +329,25 @@ class Cycle:
             self._give_up(np.vstack([q[None, :], near]))
             toward = [round(v, 3) for v in plan.blocked_toward]
             self.event("explore_boxed_in", {"x": round(pose.x, 3), "y": round(pose.y, 3), "toward": toward})
+            return True
+        return False
+
+    def _retreat(self, plan: Plan) -> Plan:
+        """A boxed-in explore plan turned into a move back along the path the robot drove, if it
+        drove one (planning/retreat.py)."""
+        trail = np.array(self._trail)
+        k = retreat_index(trail, RETREAT_BACK, RETREAT_TOLERANCE)
+        if k is None:
+            return plan
+        back = (float(trail[k, 0]), float(trail[k, 1]))
+        # the way back is no way on: a second retreat from there goes on back, not in again (the
+        # LOOK there puts the target back on the trail)
+        for _ in range(len(trail) - k):
+            self._trail.pop()
+        self.event("explore_retreat", {"x": round(back[0], 3), "y": round(back[1], 3)})
+        return dataclasses.replace(
+            plan, target=back, heading=None, reason=f"{plan.reason}: backing out", blocked_toward=None
+        )
 
     def _watch_progress(self, pose: Pose2D, plan: Plan) -> None:
         """A robot dithering in place and seeing nothing new gives up the attractors it pursued

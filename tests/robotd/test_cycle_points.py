@@ -3,11 +3,14 @@ obstacle points it saw as free, and the exploration points it or an earlier one 
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from drivers.clock import FakeClock
 from mapping.types import MapUpdate, NavPolygon, Pose2D
 from robotd.config import load_config
+from robotd.control import ControlState
 from robotd.cycle import Cycle
 
 SQUARE = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
@@ -138,3 +141,42 @@ def test_going_to_a_goal_the_robot_explores_for_a_way_and_gives_up_what_it_canno
     toward = Plan((0.3, 0.0), reason="toward the goal")
     assert c._way_to_goal(here, toward, lambda: explore(boxed)) is toward and len(explored) == 3
     assert c._way_to_goal(here, no_way, lambda: explore(boxed)) is no_way and len(explored) == 3
+
+
+def test_a_boxed_in_explorer_backs_out_along_the_path_it_drove_and_not_in_again() -> None:
+    """Against the office's east wall no move at all was admissible: 30 cycles still, every attractor
+    given up, exploring ended at 0.69 of the floor."""
+    from mapping.types import Look
+    from planning.types import Plan, PlanInput
+
+    wall = [4.6]
+
+    class WallAhead:  # the planner's answer from x = wall on: the value leads through the wall
+        name = "wall"
+
+        def plan(self, inp: PlanInput) -> Plan:
+            if inp.pose.x < wall[0]:
+                return Plan((inp.pose.x + 0.3, 0.0), reason="exploring")
+            why, path = "the polygon bounds the next move to nothing", np.array([[0.0, 0.0], [0.1, 0.0]])
+            return Plan(None, reason=why, path=path, blocked_toward=(inp.pose.x + 0.8, inp.pose.y))
+
+    c, events = _exploring()
+    c.planner = WallAhead()
+    c.control = SimpleNamespace(state=ControlState())  # type: ignore[assignment]  # no move blocked
+
+    def think(x: float) -> Plan | None:
+        return c.think(Look(views=(), pose=Pose2D(x, 0.0, 0.0)), "explore")[1]
+
+    for x in (3.6, 3.9, 4.2, 4.45, 4.7):  # steps east to the wall
+        think(x)
+    plan = think(4.7)  # the second boxed-in plan from the same spot
+    assert plan is not None and plan.target == (4.2, 0.0) and plan.reason.endswith("backing out")
+    assert [k for k, _ in events] == ["explore_boxed_in", "explore_retreat"]
+    # boxed in again where it backed out to: on back, not in again
+    wall[0] = 4.0
+    think(4.2)
+    assert think(4.2).target == (3.6, 0.0)  # type: ignore[union-attr]
+    # boxed in from the first LOOK on: no driven path to back along, the plan stays a plan to stay
+    c2, _ = _exploring()
+    c2.planner, c2.control = c.planner, c.control
+    assert [c2.think(Look(views=(), pose=Pose2D(4.5, 0.0, 0.0)), "explore")[1].target for _ in range(2)] == [None, None]  # type: ignore[union-attr]
