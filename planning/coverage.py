@@ -288,20 +288,6 @@ class FloorCoverage:
         out[inside] = share[rows[inside], cols[inside]]
         return np.clip(out / p.gain_ref, p.gain_floor, 1.0)
 
-    def unseen_near(self, pts: F64, radius: float) -> NDArray[np.bool_]:
-        """Whether unseen floor (no wall) lies within `radius` [m] of each point (N, 2); outside
-        the raster all is unseen."""
-        pts = np.asarray(pts, np.float64).reshape(-1, 2)
-        if not len(pts) or not self.seen.size:
-            return np.ones(len(pts), bool)
-        k = 2 * round(radius / self.params.resolution) + 1
-        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-        near = cv2.dilate((~self.seen & ~self.walls).astype(np.uint8), disc, borderValue=1).astype(bool)
-        rows, cols, inside = self._index(pts)
-        out = np.ones(len(pts), bool)
-        out[inside] = near[rows[inside], cols[inside]]
-        return out
-
     def targets(
         self,
         pts: F64,

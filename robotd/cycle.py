@@ -80,7 +80,6 @@ POLYGONS_KEPT = 200  # navigation polygons that mark where exploration points ar
 # stood beside that frontier, looking away (corridor, edges: explore ended at 0.60-0.68).
 FRONTIER_GIVE_UP = 3
 FRONTIER_NEAR = 2.0  # [m] of the camera (coverage max_range 3 m: the floor beyond is in range)
-EXPLORATION_UNSEEN = 0.5  # [m] a Boticelli exploration point stays while unseen floor lies this near it
 FRONTIER_REACH = 0.6  # [m] a plan that stays where the robot is gives up the frontier points this near
 GOAL_POST_RADIUS = 0.5 * math.sqrt(2) * GoalParams().width  # [m] the goal post's footprint, a circle round its square
 GOAL_SNAP = 1.0  # [m] a goal post sighted this near a commanded goal is that goal ...
@@ -392,11 +391,6 @@ class Cycle:
         # the floor beyond where a method's evidence ended was not seen (a plain wall hides it)
         ends = [u.floor_ends for u in updates.values() if len(u.floor_ends)]
         self._new_cells = self.coverage.add_look(frames, np.vstack([obstacles, *ends]), FRONTIER_NEAR)
-        if len(self.exploration):
-            # a Boticelli exploration point marks where the polygon reached its cap, not where the
-            # camera's view ended: once the floor all round it is seen it is old news (kept, they
-            # pulled a B12 round the seen half of the office for 45 cycles, seeing nothing new)
-            self.exploration = self.exploration[self.coverage.unseen_near(self.exploration, EXPLORATION_UNSEEN)]
         pts = self.coverage.frontier(obstacles, self.cfg.robot.radius)
         self.frontier = pts[self.coverage.tried(pts) < FRONTIER_GIVE_UP]
         self.frontier_views, self.frontier_headings = self.frontier, np.full(len(self.frontier), np.nan)

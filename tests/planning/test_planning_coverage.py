@@ -227,13 +227,3 @@ def test_a_robot_inside_the_clearance_round_a_wall_still_sees_past_its_end() -> 
     pts = np.array([[0.0, 1.5], [1.5, -0.5]])
     _, w = cov.targets(pts, (0.0, 0.0), 0.3, walls=side)
     assert w[:2].tolist() == [1.0, 0.25]
-
-
-def test_a_point_is_unexplored_while_unseen_floor_lies_near_it() -> None:
-    # a Boticelli exploration point marks the polygon's 1 m cap, not the end of the camera's view:
-    # one amid seen floor is old news, one by the wedge's edge or off the raster is not
-    cov = FloorCoverage(CoverageParams(max_range=3.0))
-    cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)
-    pts = np.array([[2.2, 0.0], [2.9, 0.0], [2.2, 1.2], [50.0, 0.0]])
-    assert cov.unseen_near(pts, 0.5).tolist() == [False, True, True, True]
-    assert cov.unseen_near(pts[:1], 0.1).tolist() == [False] and cov.unseen_near(NONE, 0.5).shape == (0,)

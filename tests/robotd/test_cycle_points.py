@@ -180,18 +180,3 @@ def test_a_boxed_in_explorer_backs_out_along_the_path_it_drove_and_not_in_again(
     c2, _ = _exploring()
     c2.planner, c2.control = c.planner, c.control
     assert [c2.think(Look(views=(), pose=Pose2D(4.5, 0.0, 0.0)), "explore")[1].target for _ in range(2)] == [None, None]  # type: ignore[union-attr]
-
-
-def test_an_exploration_point_amid_floor_the_camera_has_seen_is_given_up() -> None:
-    """They mark where a polygon reached its cap: kept, those in the seen half of the office pulled a
-    B12 round it for 45 cycles, seeing nothing new."""
-    from mapping.camera import CameraMount, Intrinsics, camera_pose
-    from mapping.types import Look
-
-    c = _cycle()
-    c.coverage.add_view(
-        camera_pose(0.0, 0.0, 0.0, CameraMount(0.0, 0.0, 0.5)), Intrinsics.from_fov(320, 240, 1.0), np.zeros((0, 2))
-    )
-    c.exploration = np.array([[2.2, 0.0], [2.9, 0.0], [-2.0, 0.0]])  # amid the seen wedge, at its far edge, behind
-    c._update_frontier(Look(views=(), pose=Pose2D(0.0, 0.0, 0.0)), {})
-    assert c.exploration.tolist() == [[2.9, 0.0], [-2.0, 0.0]]
