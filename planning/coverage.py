@@ -317,12 +317,8 @@ class FloorCoverage:
             raster[self._cells(np.asarray(walls, np.float64).reshape(-1, 2))] = True
         if not len(pts) or not raster.any():
             return pts, weights
+        free = self._free(clearance, raster)
         here = np.asarray(start, np.float64)
-        # a robot already nearer a wall than that (edging along it) keeps as near as it is: every
-        # line from inside the clearance would be out of sight
-        cell = self._centres(*self._cells(here[None, :]))
-        gap = float(_min_distance(cell if len(cell) else here[None, :], self._centres(*np.nonzero(raster)))[0])
-        free = self._free(min(clearance, max(0.0, gap - self.params.resolution)), raster)
         sight = self._in_sight(free, here, pts)
         weights[~sight] *= self.params.behind_weight
         if sight.all():

@@ -215,15 +215,3 @@ def test_a_frontier_viewpoint_stands_back_on_the_seen_side_facing_the_point() ->
     # no seen side at all (a point in unseen floor): the point itself, no heading
     vp, heading = cov.viewpoints(np.array([[-2.0, 0.0]]), 1.0, NONE, 0.3)
     assert np.allclose(vp, [[-2.0, 0.0]]) and np.isnan(heading[0])
-
-
-def test_a_robot_inside_the_clearance_round_a_wall_still_sees_past_its_end() -> None:
-    # edging 0.2 m from a wall (x = 0.2, y < 0.5), clearance 0.3 m: the frontier ahead is in sight,
-    # the one behind the wall not
-    cov = FloorCoverage(CoverageParams(max_range=3.0))
-    cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)
-    cov._ensure(np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
-    side = np.column_stack([np.full(40, 0.2), np.linspace(-2.0, 0.5, 40)])
-    pts = np.array([[0.0, 1.5], [1.5, -0.5]])
-    _, w = cov.targets(pts, (0.0, 0.0), 0.3, walls=side)
-    assert w[:2].tolist() == [1.0, 0.25]
