@@ -233,12 +233,11 @@ class FloorCoverage:
         centres = sums / counts[:, None]
         return np.asarray(centres[counts >= p.min_frontier])
 
-    def _free(self, clearance: float, walls: NDArray[np.bool_] | None = None) -> NDArray[np.bool_]:
-        """Cells at least `clearance` from every wall cell (of `walls`, default the sonar's)."""
+    def _free(self, clearance: float) -> NDArray[np.bool_]:
+        """Cells at least `clearance` from every wall cell."""
         k = 2 * round(clearance / self.params.resolution) + 1
-        w = self.walls if walls is None else walls
-        grown = cv2.dilate(w.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
-        return ~grown.astype(bool)
+        walls = cv2.dilate(self.walls.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        return ~walls.astype(bool)
 
     def _geodesic(self, start: tuple[float, float], free: NDArray[np.bool_]) -> F64:
         """[m] length of the shortest way over `free` cells from `start` to every cell
@@ -289,20 +288,14 @@ class FloorCoverage:
         return np.clip(out / p.gain_ref, p.gain_floor, 1.0)
 
     def targets(
-        self,
-        pts: F64,
-        start: tuple[float, float],
-        clearance: float,
-        weights: F64 | None = None,
-        walls: F64 | None = None,
+        self, pts: F64, start: tuple[float, float], clearance: float, weights: F64 | None = None
     ) -> tuple[F64, F64]:
         """Exploration points `pts` (K, 2) with weights for their cones, and a waypoint: a point
         in sight past the walls (the straight line to it keeps `clearance` from every wall) keeps
         weight 1, the others `behind_weight`; for the nearest of those that a way round the walls
         reaches, the farthest point of that way in sight is added with weight 1 (the planner knows
         only the walls near the robot, and its cones pull straight through the others). Every
-        point stays: the sonar's walls are not exact enough to rule one out. `walls` (M, 2) [m]:
-        more walls for this call (a robot without sonar: its camera's obstacle points).
+        point stays: the sonar's walls are not exact enough to rule one out.
 
         The waypoint stays the same until the robot is within `waypoint_reach` of it or loses
         sight of it: found afresh each cycle, a step toward it made another behind-wall point the
@@ -311,13 +304,9 @@ class FloorCoverage:
         pts = np.asarray(pts, np.float64).reshape(-1, 2)
         weights = np.ones(len(pts)) if weights is None else np.array(weights, np.float64).reshape(-1)
         kept, self.waypoint = self.waypoint, None
-        raster = self.walls
-        if walls is not None and len(walls) and self.seen.size:
-            raster = self.walls.copy()
-            raster[self._cells(np.asarray(walls, np.float64).reshape(-1, 2))] = True
-        if not len(pts) or not raster.any():
+        if not len(pts) or not self.walls.any():
             return pts, weights
-        free = self._free(clearance, raster)
+        free = self._free(clearance)
         here = np.asarray(start, np.float64)
         sight = self._in_sight(free, here, pts)
         weights[~sight] *= self.params.behind_weight

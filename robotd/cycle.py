@@ -166,7 +166,6 @@ class Cycle:
         self._no_way = 0  # consecutive auto-mode plans with no move toward the goal
         self._boxed = 0  # consecutive explore plans with no admissible move toward the attractor they lead to
         self._trail: deque[tuple[float, float]] = deque(maxlen=TRAIL_KEPT)  # LOOK positions (odometry)
-        self.has_sonar = False  # a range came in from the base (a B12 has none)
         self.latest: dict[str, MapUpdate] = {}
         self.latest_plan: Plan | None = None
         self.last_input: PlanInput | None = None  # what the planner was last given (acceptance tracks it)
@@ -410,7 +409,6 @@ class Cycle:
                 r if i in st.sonar_new else None for i, r in enumerate(st.sonar))  # fmt: skip
             if any(r is not None for r in fresh):
                 self._sonar_reports.append((st.x, st.y, st.heading, fresh))
-                self.has_sonar = True
 
     def _sonar_obstacles(self) -> np.ndarray:
         """Worker thread: the reports since the last THINK into the sonar grid, and its obstacles.
@@ -608,12 +606,9 @@ class Cycle:
         if len(region) and len(attract):
             inside = inside_polygon(attract, region)
             attract, weights, headings = attract[inside], weights[inside], headings[inside]
-        # the walls the sonar found: a weaker pull through them, and a waypoint round them; without
-        # sonar the camera's obstacle points are the walls (a B12 in the office: the corridor's
-        # frontier pulled it through the room's north wall into a corner, rarely out by the door)
-        walls = None if self.has_sonar else self.obstacles
+        # the walls the sonar found: a weaker pull through them, and a waypoint round them
         attract, weights = self.coverage.targets(attract, (pose.x, pose.y), WALL_CLEARANCE * self.cfg.robot.radius,
-                                                 weights, walls)  # fmt: skip
+                                                 weights)  # fmt: skip
         headings = np.concatenate([headings, np.full(len(attract) - len(headings), np.nan)])
         return PlanInput(
             pose=pose,

@@ -99,22 +99,6 @@ def test_the_frontier_beyond_a_door_gives_a_waypoint_in_the_doorway() -> None:
     assert math.dist(pts[-1], (2.0, 3.0)) < 0.7, pts[-1]
 
 
-def test_a_robot_without_sonar_takes_its_cameras_obstacle_points_for_the_walls() -> None:
-    # a B12 has no sonar: the obstacle points its camera placed along a wall (a door at y = 3 in it)
-    # weaken the frontier behind it and give the waypoint in the doorway, for this call only
-    cov = FloorCoverage(CoverageParams(max_range=3.0))
-    cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)
-    seen_wall = np.vstack([wall(2.0, -20.0, 2.5), wall(2.0, 3.5, 20.0)])
-    rim = cov.frontier(seen_wall, clearance=0.26)  # as the cycle finds it: off its obstacles
-    pts, w = cov.targets(rim, (0.0, 0.0), 0.2, walls=seen_wall)
-    behind = rim[:, 0] > 2.0
-    assert behind.any() and np.array_equal(w[: len(rim)], np.where(behind, 0.25, 1.0))
-    assert len(pts) == len(rim) + 1 and w[-1] == 1.0 and math.dist(pts[-1], (2.0, 3.0)) < 0.7, pts[-1]
-    assert not cov.walls.any()  # the raster's own walls (the sonar's) are untouched
-    cov.waypoint = None
-    np.testing.assert_array_equal(cov.targets(rim, (0.0, 0.0), 0.2)[1], 1.0)  # without them: full pull
-
-
 def test_a_look_tries_the_floor_it_sees_from_near_once_however_many_frames_saw_it() -> None:
     # a frontier point is given up after a few tries: LOOKs that saw it from near and still left
     # the floor beyond unseen; standing beside it, looking away, is no try
