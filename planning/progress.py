@@ -12,7 +12,7 @@ A long transit over explored floor sees nothing new either, but it moves: the ra
 
 A to-and-fro between the same two poses is given up sooner: LOOKs that repeat A, B, A, B, A (each
 within `repeat` of the pose two LOOKs before) repeat their scans, and so their plans, for ever
-(office, B12, explore: 14 cycles between two poses 0.3 m apart by the east wall, pursuing the same
+(office, B12, explore: 14 cycles between two poses 0.26 m apart by the east wall, pursuing the same
 point, before the eight-LOOK watch saw fewer than `min_new` new cells among them).
 """
 
