@@ -193,13 +193,13 @@ def suggest_viewpoints(
         ok &= dn >= clearance
     segs = topo.segments()
     if len(segs):
-        ok &= _point_segment_distance(pts, segs[:, 0], segs[:, 1]).min(axis=1) >= clearance
+        ok &= point_segment_distance(pts, segs[:, 0], segs[:, 1]).min(axis=1) >= clearance
     kept = [c for c, k in zip(cands, ok, strict=True) if k]
     kept.sort(key=lambda c: -c.score)
     return kept[:n]
 
 
-def _point_segment_distance(p: F64, a: F64, b: F64) -> F64:
+def point_segment_distance(p: F64, a: F64, b: F64) -> F64:
     """Distances (K, L) from points (K, 2) to segments a-b (L, 2)."""
     ab = b - a
     t = np.einsum("kld,ld->kl", p[:, None, :] - a[None], ab) / np.maximum(np.sum(ab * ab, axis=1), 1e-12)

@@ -16,6 +16,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from mapping.topology import point_segment_distance
+
 F64 = NDArray[np.float64]
 
 
@@ -25,12 +27,7 @@ def distance_to_path(points: F64, path: F64) -> F64:
     p = np.asarray(path, np.float64).reshape(-1, 2)
     if len(p) == 1:
         return np.hypot(*(q - p[0]).T)
-    a, b = p[:-1], p[1:]
-    ab = b - a
-    den = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
-    t = np.clip(np.einsum("nij,ij->ni", q[:, None, :] - a[None], ab) / den, 0.0, 1.0)
-    foot = a[None] + t[..., None] * ab[None]
-    return np.min(np.hypot(*(q[:, None, :] - foot).transpose(2, 0, 1)), axis=1)
+    return point_segment_distance(q, p[:-1], p[1:]).min(axis=1)
 
 
 def retreat_index(
