@@ -65,14 +65,20 @@ class CoverageParams:
     gain_floor: float = 0.1  # ... but at least this
     waypoint_reach: float = 0.5  # [m] `targets` keeps its waypoint until the robot is this near it
     normal_radius: float = 0.8  # [m] `viewpoints`: the seen side of a frontier point, over this disc
+    foot_views: int = 3  # `add_ends`: LOOKs whose floor evidence ended in a cell before it is a wall's foot ...
+    foot_range_gap: float = 0.3  # [m] ... seen from ranges this far apart (as the Boticelli polygon's wall_range_gap)
+    foot_spread: float = 0.1  # [m] ... an end counting in cells this near (a wall foot's ends scatter 0.2 m at 2 m)
+    foot_pass: float = 0.3  # [m] ... and a bearing whose evidence went this far past a cell clears it
 
     def __post_init__(self) -> None:
         if not (self.resolution > 0 and self.max_range > 0 and self.bearing_bin > 0 and self.spacing > 0):
             raise ValueError("coverage: resolution, max_range, bearing_bin and spacing must be > 0")
         if not (0.0 < self.behind_weight <= 1.0 and 0.0 < self.gain_floor <= 1.0):
             raise ValueError("coverage: behind_weight and gain_floor must be in (0, 1]")
-        if self.wall_looks < 1:
-            raise ValueError("coverage: wall_looks must be >= 1")
+        if self.wall_looks < 1 or self.foot_views < 1:
+            raise ValueError("coverage: wall_looks and foot_views must be >= 1")
+        if not (self.foot_range_gap >= 0 and self.foot_pass >= 0 and self.foot_spread >= 0):
+            raise ValueError("coverage: foot_range_gap, foot_spread and foot_pass must be >= 0")
         if not (self.gain_radius > 0 and self.gain_ref > 0 and self.waypoint_reach > 0 and self.normal_radius > 0):
             raise ValueError("coverage: gain_radius, gain_ref, waypoint_reach and normal_radius must be > 0")
 
@@ -84,9 +90,14 @@ class FloorCoverage:
         self.params = params or CoverageParams()
         self.origin = np.zeros(2)  # world position of cell (0, 0)'s corner [m]
         self.seen = np.zeros((0, 0), bool)  # (rows = y, cols = x)
-        self.walls = np.zeros((0, 0), bool)  # cells the sonar found occupied, same raster
+        self.walls = np.zeros((0, 0), bool)  # what hides floor and bounds the way: sonar walls | wall feet
+        self._sonar = np.zeros((0, 0), bool)  # cells the sonar found occupied, same raster
         self._wall_looks = np.zeros((0, 0), np.uint8)  # LOOKs in a row that found each cell occupied
         self.tries = np.zeros((0, 0), np.uint8)  # LOOKs that saw each cell from within `add_look`'s near
+        self._feet = np.zeros((0, 0), bool)  # cells where several LOOKs' floor evidence ended (`add_ends`)
+        self._end_looks = np.zeros((0, 0), np.uint8)  # LOOKs whose floor evidence ended in each cell ...
+        self._end_near = np.zeros((0, 0), np.float32)  # ... the nearest [m] ...
+        self._end_far = np.zeros((0, 0), np.float32)  # ... and the farthest range it ended at
         self.waypoint: F64 | None = None  # the last `targets` waypoint [m], kept while it is on the way
 
     def _ensure(self, lo: F64, hi: F64) -> None:
@@ -100,13 +111,14 @@ class FloorCoverage:
         new_lo = np.floor((np.minimum(lo, cur_lo if rows else lo) - margin) / res) * res
         new_hi = np.maximum(hi, cur_hi if rows else hi) + margin
         shape = np.ceil((new_hi - new_lo) / res).astype(int)
-        grown = np.zeros((4, int(shape[1]), int(shape[0])), np.uint8)
-        if rows:
-            c0, r0 = np.round((cur_lo - new_lo) / res).astype(int)
-            for i, a in enumerate((self.seen, self.walls, self._wall_looks, self.tries)):
-                grown[i, r0 : r0 + rows, c0 : c0 + cols] = a
-        self.origin, self.seen, self.walls = new_lo, grown[0].astype(bool), grown[1].astype(bool)
-        self._wall_looks, self.tries = grown[2], grown[3]
+        c0, r0 = np.round((cur_lo - new_lo) / res).astype(int) if rows else (0, 0)
+        names = ("seen", "walls", "_sonar", "_wall_looks", "tries", "_feet", "_end_looks", "_end_near", "_end_far")
+        for name in names:
+            old = getattr(self, name)
+            new = np.zeros((int(shape[1]), int(shape[0])), old.dtype)
+            new[r0 : r0 + rows, c0 : c0 + cols] = old
+            setattr(self, name, new)
+        self.origin = new_lo
 
     def _index(self, pts: F64) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.bool_]]:
         """(rows, cols) of points (N, 2) [m], and whether each lies inside the raster."""
@@ -137,11 +149,60 @@ class FloorCoverage:
         self._ensure(both.min(axis=0), both.max(axis=0))
         fr, fc = self._cells(free)
         self._wall_looks[fr, fc] = 0
-        self.walls[fr, fc] = False
+        self._sonar[fr, fc] = False
         orr, oc = self._cells(occupied)
         looks = np.minimum(self._wall_looks[orr, oc].astype(int) + 1, 255)
         self._wall_looks[orr, oc] = looks
-        self.walls[orr, oc] |= looks >= self.params.wall_looks
+        self._sonar[orr, oc] |= looks >= self.params.wall_looks
+        self.walls = self._sonar | self._feet
+
+    def add_ends(self, origin: F64, ends: F64, near: float) -> None:
+        """Where a LOOK's floor evidence ended on each bearing (`MapUpdate.floor_ends`, (A, 2) [m],
+        from `origin`; ends within `near` [m] of it, under the robot, say nothing). A cell where
+        `foot_views` LOOKs saw it end, from ranges `foot_range_gap` apart, is a wall's foot and
+        counts as a wall: a plain wall, which no camera method maps, shows nothing but that end,
+        and the frontier at its foot pulled a B12 at the office's walls all run (~40 % of the
+        cones' weight). The floor's texture gives out at much the same range from wherever it is
+        seen, so its ends do not agree. A bearing whose evidence went `foot_pass` past a cell
+        clears it."""
+        p, res = self.params, self.params.resolution
+        o = np.asarray(origin, np.float64).reshape(2)
+        ends = np.asarray(ends, np.float64).reshape(-1, 2)
+        if not len(ends):
+            return
+        r = np.hypot(ends[:, 0] - o[0], ends[:, 1] - o[1])
+        self._ensure(np.minimum(ends.min(axis=0), o), np.maximum(ends.max(axis=0), o))
+        # the floor this LOOK saw past: every bearing up to `foot_pass` before its end
+        n = max(2, math.ceil(float(r.max(initial=0.0)) / (0.5 * res)) + 1)
+        t = np.linspace(0.0, 1.0, n)
+        along = o + t[None, :, None] * (ends - o)[:, None, :]  # (A, n, 2)
+        passed = (t[None, :] * r[:, None]) < (r[:, None] - p.foot_pass)
+        pr, pc = self._cells(along[passed])
+        self._end_looks[pr, pc], self._end_near[pr, pc], self._end_far[pr, pc] = 0, 0.0, 0.0
+        self._feet[pr, pc] = False
+        # one count per cell and LOOK; ends beyond the counted range do not bound its floor
+        counted = (r > near) & (r <= p.max_range)
+        rows, cols, _ = self._index(ends[counted])
+        k = round(p.foot_spread / res)
+        dr, dc = (a.ravel() for a in np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij"))
+        rows, cols = (rows[:, None] + dr[None]).ravel(), (cols[:, None] + dc[None]).ravel()
+        rng = np.repeat(r[counted], len(dr))
+        inside = (rows >= 0) & (rows < self.seen.shape[0]) & (cols >= 0) & (cols < self.seen.shape[1])
+        flat = np.ravel_multi_index((rows[inside], cols[inside]), self.seen.shape)
+        rng = rng[inside]
+        cells = np.unique(flat)
+        lo, hi = np.full(len(cells), np.inf), np.zeros(len(cells))
+        pos = np.searchsorted(cells, flat)
+        np.minimum.at(lo, pos, rng)
+        np.maximum.at(hi, pos, rng)
+        looks, near_r, far_r = (a.reshape(-1) for a in (self._end_looks, self._end_near, self._end_far))
+        fresh = looks[cells] == 0
+        near_r[cells] = np.where(fresh, lo, np.minimum(near_r[cells], lo))
+        far_r[cells] = np.where(fresh, hi, np.maximum(far_r[cells], hi))
+        looks[cells] = np.minimum(looks[cells].astype(int) + 1, 255)
+        feet = self._feet.reshape(-1)
+        feet[cells] |= (looks[cells] >= p.foot_views) & (far_r[cells] - near_r[cells] >= p.foot_range_gap)
+        self.walls = self._sonar | self._feet
 
     def wall_points(self, x: float, y: float, within: float) -> F64:
         """Centres [m] of the wall cells within `within` of (x, y)."""

@@ -26,7 +26,7 @@ from drivers.clock import Clock
 from drivers.link import LinkState
 from mapping.camera import CameraMount, CameraPose, Intrinsics
 from mapping.goal_detect import GoalParams, GoalPrior, detect_goal
-from mapping.navpoly import inside_polygon, seen_free
+from mapping.navpoly import inside_polygon, seen_free, to_odometry
 from mapping.sonar_grid import SonarGrid
 from mapping.types import (
     Feature,
@@ -389,6 +389,9 @@ class Cycle:
         frames = [(v.camera_pose(), v.intrinsics) for v in look.views]
         # the floor beyond where a method's evidence ended was not seen (a plain wall hides it)
         ends = [u.floor_ends for u in updates.values() if len(u.floor_ends)]
+        ptu = to_odometry(look.pose, np.array([[self.mount.x, self.mount.y]]))[0]
+        for e in ends:
+            self.coverage.add_ends(ptu, e, self.cfg.robot.radius)
         self._new_cells = self.coverage.add_look(frames, np.vstack([obstacles, *ends]), FRONTIER_NEAR)
         pts = self.coverage.frontier(obstacles, self.cfg.robot.radius)
         self.frontier = pts[self.coverage.tried(pts) < FRONTIER_GIVE_UP]

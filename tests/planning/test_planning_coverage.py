@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -199,3 +200,51 @@ def test_a_frontier_viewpoint_stands_back_on_the_seen_side_facing_the_point() ->
     # no seen side at all (a point in unseen floor): the point itself, no heading
     vp, heading = cov.viewpoints(np.array([[-2.0, 0.0]]), 1.0, NONE, 0.3)
     assert np.allclose(vp, [[-2.0, 0.0]]) and np.isnan(heading[0])
+
+
+def ends_on_bearings(origin: tuple[float, float], reach: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """A LOOK's floor ends (360 bearings) from `origin`, `reach(bearings)` [m] along each."""
+    b = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    r = reach(b)
+    return np.column_stack([origin[0] + r * np.cos(b), origin[1] + r * np.sin(b)])
+
+
+def to_wall(origin: tuple[float, float], x_wall: float) -> Callable[[np.ndarray], np.ndarray]:
+    """Evidence ending at a plain wall x = x_wall ahead (+- 0.1 m of noise), at 1.2 m elsewhere."""
+    rng = np.random.default_rng(int(10 * origin[0]))
+
+    def reach(b: np.ndarray) -> np.ndarray:
+        c = np.cos(b)
+        r = np.where(c > 0.3, (x_wall - origin[0]) / np.maximum(c, 1e-9), 1.2)
+        return np.minimum(r, 2.9) + rng.uniform(-0.1, 0.1, len(b))
+
+    return reach
+
+
+def test_where_floor_evidence_ends_from_ranges_apart_is_a_wall_foot_and_the_frontier_there_goes() -> None:
+    cov = FloorCoverage()
+    # three LOOKs walking at a plain wall x = 2.5: its foot ends the evidence at ranges 2.5, 2.0, 1.5
+    for x in (0.0, 0.5, 1.0):
+        cov.add_ends(np.array([x, 0.0]), ends_on_bearings((x, 0.0), to_wall((x, 0.0), 2.5)), near=0.2)
+        cov.add_view(camera_pose(x, 0.0, 0.0, MOUNT), INTR, ends_on_bearings((x, 0.0), to_wall((x, 0.0), 2.5)))
+    feet = cov._centres(*np.nonzero(cov.walls))
+    at_wall = np.abs(feet[:, 0] - 2.5) <= 0.2
+    assert at_wall.sum() >= 20
+    # the texture's give-out 1.2 m round each LOOK moved with the robot: no range agreed there
+    assert at_wall.all()
+    pts = cov.frontier(NONE, clearance=0.2)
+    assert not np.any((np.abs(pts[:, 0] - 2.5) < 0.2) & (np.abs(pts[:, 1]) < 0.5))
+    # a LOOK from nearer whose evidence runs on through where the "wall" was (it was a box, moved): gone
+    cov.add_ends(np.array([1.5, 0.0]), ends_on_bearings((1.5, 0.0), lambda b: np.full(len(b), 2.8)), near=0.2)
+    feet = cov._centres(*np.nonzero(cov.walls))
+    assert not np.any((np.abs(feet[:, 0] - 2.5) <= 0.2) & (np.abs(feet[:, 1]) < 0.3))
+
+
+def test_evidence_giving_out_at_one_range_is_no_wall_however_often_it_is_seen() -> None:
+    cov = FloorCoverage()
+    # a robot standing still (or turning) sees its own ends again: the range never differs
+    for _ in range(6):
+        cov.add_ends(np.array([0.0, 0.0]), ends_on_bearings((0.0, 0.0), lambda b: np.full(len(b), 1.8)), near=0.2)
+    # ends under the robot (no evidence at all on a bearing) say nothing
+    cov.add_ends(np.array([1.0, 0.0]), ends_on_bearings((1.0, 0.0), lambda b: np.full(len(b), 0.1)), near=0.2)
+    assert not cov.walls.any()
