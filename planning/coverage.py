@@ -294,10 +294,11 @@ class FloorCoverage:
         centres = sums / counts[:, None]
         return np.asarray(centres[counts >= p.min_frontier])
 
-    def _free(self, clearance: float) -> NDArray[np.bool_]:
-        """Cells at least `clearance` from every wall cell."""
+    def _free(self, clearance: float, walls: NDArray[np.bool_] | None = None) -> NDArray[np.bool_]:
+        """Cells at least `clearance` from every cell of `walls` (default: every wall)."""
         k = 2 * round(clearance / self.params.resolution) + 1
-        walls = cv2.dilate(self.walls.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        walls = self.walls if walls is None else walls
+        walls = cv2.dilate(walls.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
         return ~walls.astype(bool)
 
     def _geodesic(self, start: tuple[float, float], free: NDArray[np.bool_]) -> F64:
@@ -365,9 +366,12 @@ class FloorCoverage:
         pts = np.asarray(pts, np.float64).reshape(-1, 2)
         weights = np.ones(len(pts)) if weights is None else np.array(weights, np.float64).reshape(-1)
         kept, self.waypoint = self.waypoint, None
-        if not len(pts) or not self.walls.any():
+        # the sonar's walls only: a wall's foot, seen where the floor ended, is as patchy as the
+        # floor's evidence, and a way round such walls leaked through their gaps (office, B12: the
+        # corridor through the door fell to a quarter's pull and the way led at the east wall)
+        if not len(pts) or not self._sonar.any():
             return pts, weights
-        free = self._free(clearance)
+        free = self._free(clearance, self._sonar)
         here = np.asarray(start, np.float64)
         sight = self._in_sight(free, here, pts)
         weights[~sight] *= self.params.behind_weight

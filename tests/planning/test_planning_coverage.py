@@ -125,7 +125,12 @@ def test_the_waypoint_stays_until_the_robot_is_at_it_or_loses_sight_of_it() -> N
     first = cov.targets(rim, (0.0, 0.1), 0.2)[0][-1]
     assert first[1] > 1.5 and cov.waypoint is not None and np.array_equal(cov.waypoint, first)  # the north door
     fresh = FloorCoverage(cov.params)
-    fresh.seen, fresh.walls, fresh.origin = cov.seen.copy(), cov.walls.copy(), cov.origin.copy()
+    fresh.seen, fresh.walls, fresh._sonar, fresh.origin = (
+        cov.seen.copy(),
+        cov.walls.copy(),
+        cov._sonar.copy(),
+        cov.origin.copy(),
+    )
     assert fresh.targets(rim, (0.0, -0.1), 0.2)[0][-1][1] < -1.5  # from 0.2 m south, afresh: the south door
     np.testing.assert_array_equal(cov.targets(rim, (0.0, -0.1), 0.2)[0][-1], first)  # kept
     near = (first[0] - 0.3, first[1] - 0.2)  # within reach of it: the next one
@@ -234,6 +239,9 @@ def test_where_floor_evidence_ends_from_ranges_apart_is_a_wall_foot_and_the_fron
     assert at_wall.all()
     pts = cov.frontier(NONE, clearance=0.2)
     assert not np.any((np.abs(pts[:, 0] - 2.5) < 0.2) & (np.abs(pts[:, 1]) < 0.5))
+    # but a foot is as patchy as the evidence: no weaker pull through it, no way round it
+    kept, weights = cov.targets(pts, (1.0, 0.0), 0.16)
+    assert len(kept) == len(pts) and np.all(weights == 1.0) and cov.waypoint is None
     # a LOOK from nearer whose evidence runs on through where the "wall" was (it was a box, moved): gone
     cov.add_ends(np.array([1.5, 0.0]), ends_on_bearings((1.5, 0.0), lambda b: np.full(len(b), 2.8)), near=0.2)
     feet = cov._centres(*np.nonzero(cov.walls))
