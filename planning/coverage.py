@@ -39,7 +39,7 @@ it on the seen side, a third of the way into that band, with the heading that fa
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -60,8 +60,8 @@ class CoverageParams:
     min_frontier: int = 3  # frontier cells a thinning cell needs to give a point (ignores specks)
     wall_looks: int = 3  # LOOKs in a row the sonar must find a cell occupied before it is a wall
     behind_weight: float = 0.25  # cone weight of an exploration point behind a wall the sonar found
-    gain_radius: float = 1.0  # [m] `gain`: the unseen share of the floor within this of a frontier point ...
-    gain_ref: float = 0.5  # ... over this is its weight (the rim of an open unseen area has about half) ...
+    gain_bearings: int = 72  # `gain`: the unseen floor a look all round would see, along this many bearings, ...
+    gain_ref: float = 1.5  # [m^2] ... over the most of any point, or at least this (~half a 1 m disc) ...
     gain_floor: float = 0.1  # ... but at least this
     waypoint_reach: float = 0.5  # [m] `targets` keeps its waypoint until the robot is this near it
     normal_radius: float = 0.8  # [m] `viewpoints`: the seen side of a frontier point, over this disc
@@ -79,8 +79,8 @@ class CoverageParams:
             raise ValueError("coverage: wall_looks and foot_views must be >= 1")
         if not (self.foot_range_gap >= 0 and self.foot_pass >= 0 and self.foot_spread >= 0):
             raise ValueError("coverage: foot_range_gap, foot_spread and foot_pass must be >= 0")
-        if not (self.gain_radius > 0 and self.gain_ref > 0 and self.waypoint_reach > 0 and self.normal_radius > 0):
-            raise ValueError("coverage: gain_radius, gain_ref, waypoint_reach and normal_radius must be > 0")
+        if not (self.gain_bearings >= 4 and self.gain_ref > 0 and self.waypoint_reach > 0 and self.normal_radius > 0):
+            raise ValueError("coverage: gain_bearings >= 4, gain_ref, waypoint_reach and normal_radius > 0")
 
 
 class FloorCoverage:
@@ -209,12 +209,26 @@ class FloorCoverage:
         pts = self._centres(*np.nonzero(self.walls))
         return pts[np.hypot(pts[:, 0] - x, pts[:, 1] - y) <= within]
 
-    def add_look(self, views: Sequence[tuple[CameraPose, Intrinsics]], obstacles: F64, near: float) -> int:
+    def add_look(
+        self,
+        views: Sequence[tuple[CameraPose, Intrinsics]],
+        obstacles: F64,
+        near: float,
+        ends: tuple[F64, F64] | None = None,
+    ) -> int:
         """`add_view` for each frame of a LOOK; the cells any of them saw from within `near` [m]
-        count one more try (`tried`). Returns how many cells were new."""
+        count one more try (`tried`). Returns how many cells were new.
+
+        `ends` = (origin (2,), ends (A, 2)) [m]: where the LOOK's floor evidence ended on each
+        bearing from `origin` (`MapUpdate.floor_ends`, from the PTU axis); no floor beyond is
+        seen on that bearing from there. Measured from the origin, not from each camera: a
+        camera on the Boticelli arm stands 0.21 m off the axis, and the ends of bearings with no
+        evidence (0.1 m from the axis) hid nothing from it (office, first LOOK in the start
+        corner: 716 of 1674 cells counted seen lay behind the plain walls)."""
         new, tried = 0, []
+        limit = None if ends is None else _end_limit(*ends, self.params)
         for pose, intr in views:
-            n, rr, cc, d = self._view(pose, intr, obstacles)
+            n, rr, cc, d = self._view(pose, intr, obstacles, limit)
             new += n
             tried.append(np.ravel_multi_index((rr[d <= near], cc[d <= near]), self.tries.shape))
         if tried:
@@ -241,7 +255,11 @@ class FloorCoverage:
         return self._view(pose, intrinsics, obstacles)[0]
 
     def _view(
-        self, pose: CameraPose, intrinsics: Intrinsics, obstacles: F64
+        self,
+        pose: CameraPose,
+        intrinsics: Intrinsics,
+        obstacles: F64,
+        limit: Callable[[F64], NDArray[np.bool_]] | None = None,
     ) -> tuple[int, NDArray[np.intp], NDArray[np.intp], F64]:
         """`add_view`: the new cells, and the seen cells' rows, columns and distances [m] from the camera."""
         p, res = self.params, self.params.resolution
@@ -261,6 +279,8 @@ class FloorCoverage:
         u, v = uv[:, 0], uv[:, 1]
         ok &= (u >= 0) & (u <= intrinsics.width - 1) & (v >= 0) & (v <= intrinsics.height - 1)
         ok &= d < occluding_range(cam[:2], obstacles, np.arctan2(pts[:, 1] - cam[1], pts[:, 0] - cam[0]), p)
+        if limit is not None:
+            ok &= limit(pts[:, :2])
         rr, cc = np.meshgrid(rows, cols, indexing="ij")
         rr, cc, d = rr.ravel()[ok], cc.ravel()[ok], d[ok]
         inside = (rr >= 0) & (rr < self.seen.shape[0]) & (cc >= 0) & (cc < self.seen.shape[1])
@@ -297,9 +317,9 @@ class FloorCoverage:
     def _free(self, clearance: float, walls: NDArray[np.bool_] | None = None) -> NDArray[np.bool_]:
         """Cells at least `clearance` from every cell of `walls` (default: every wall)."""
         k = 2 * round(clearance / self.params.resolution) + 1
-        walls = self.walls if walls is None else walls
-        walls = cv2.dilate(walls.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
-        return ~walls.astype(bool)
+        src = self.walls if walls is None else walls
+        near = cv2.dilate(src.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        return ~near.astype(bool)
 
     def _geodesic(self, start: tuple[float, float], free: NDArray[np.bool_]) -> F64:
         """[m] length of the shortest way over `free` cells from `start` to every cell
@@ -332,22 +352,37 @@ class FloorCoverage:
         c = np.clip(rc[..., 0], 0, free.shape[1] - 1)
         return np.asarray(free[r, c].all(axis=1))
 
-    def gain(self, pts: F64) -> F64:
-        """Cone weights (K,) in [gain_floor, 1] of exploration points (K, 2): the share of the floor
-        within `gain_radius` that is unseen and no wall, over `gain_ref` (the information a look
-        from there may bring: a frontier speck behind a box against the edge of an unseen room)."""
+    def gain(self, pts: F64, obstacles: F64) -> F64:
+        """Cone weights (K,) in [gain_floor, 1] of exploration points (K, 2): the unseen floor
+        [m^2] a look all round from each would see, over the most of any of them (at least
+        `gain_ref`). Along `gain_bearings`
+        bearings out to `max_range`, each ray stops at the first wall cell or cell with an
+        obstacle point (N, 2) [m] in it; every unseen cell it passes counts its share of the ray's
+        wedge. Unseen floor near a point was the measure before: it rated the frontier at a plain
+        wall's foot (the unseen cells behind it) over the doorway the corridor shows through, and
+        a Boticelli exploration point in floor the camera had seen as high as any (office, B12:
+        the robot turned back ~1 m short of the door, or wandered the seen room)."""
         p, res = self.params, self.params.resolution
         pts = np.asarray(pts, np.float64).reshape(-1, 2)
         if not len(pts) or not self.seen.size:
             return np.ones(len(pts))
-        k = 2 * round(p.gain_radius / res) + 1
-        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)).astype(np.float32)
-        unseen = (~self.seen & ~self.walls).astype(np.float32)
-        share = cv2.filter2D(unseen, -1, disc / disc.sum(), borderType=cv2.BORDER_CONSTANT)
-        rows, cols, inside = self._index(pts)
-        out = np.ones(len(pts))  # outside the raster: all unseen
-        out[inside] = share[rows[inside], cols[inside]]
-        return np.clip(out / p.gain_ref, p.gain_floor, 1.0)
+        self._ensure(pts.min(axis=0) - p.max_range, pts.max(axis=0) + p.max_range)
+        block = self.walls.copy()
+        r, c = self._cells(np.asarray(obstacles, np.float64).reshape(-1, 2))
+        block[r, c] = True
+        b = np.linspace(-math.pi, math.pi, p.gain_bearings, endpoint=False)
+        rng = (np.arange(math.ceil(p.max_range / res)) + 0.5) * res
+        ray = np.stack([np.cos(b)[:, None] * rng[None, :], np.sin(b)[:, None] * rng[None, :]], axis=-1)  # (B, S, 2)
+        xy = pts[:, None, None, :] + ray[None]  # (K, B, S, 2)
+        rows, cols, inside = self._index(xy.reshape(-1, 2))
+        rows, cols = np.clip(rows, 0, self.seen.shape[0] - 1), np.clip(cols, 0, self.seen.shape[1] - 1)
+        shape = xy.shape[:3]
+        open_ = np.logical_and.accumulate(~block[rows, cols].reshape(shape) & inside.reshape(shape), axis=2)
+        unseen = open_ & ~self.seen[rows, cols].reshape(shape)
+        area = (unseen * (rng * res * 2 * math.pi / p.gain_bearings)[None, None, :]).sum(axis=(1, 2))
+        # relative to the best: each point's share of the most any of them would show (a door onto
+        # a corridor over the room's last patches), and a speck weak even when only specks are left
+        return np.asarray(np.clip(area / max(float(area.max()), p.gain_ref), p.gain_floor, 1.0))
 
     def targets(
         self, pts: F64, start: tuple[float, float], clearance: float, weights: F64 | None = None
@@ -477,6 +512,18 @@ def floor_band(pose: CameraPose, intrinsics: Intrinsics, max_range: float) -> tu
     d = t * np.hypot(world[down, 0], world[down, 1])
     far = max_range if not down.all() else min(float(d.max()), max_range)
     return min(float(d.min()), far), far
+
+
+def _end_limit(origin: F64, ends: F64, p: CoverageParams) -> Callable[[F64], NDArray[np.bool_]]:
+    """Whether points (N, 2) [m] lie nearer `origin` than the floor end on their bearing bin."""
+    o = np.asarray(origin, np.float64).reshape(2)
+    ends = np.asarray(ends, np.float64).reshape(-1, 2)
+
+    def inside(pts: F64) -> NDArray[np.bool_]:
+        v = pts - o
+        return np.asarray(np.hypot(v[:, 0], v[:, 1]) < occluding_range(o, ends, np.arctan2(v[:, 1], v[:, 0]), p))
+
+    return inside
 
 
 def occluding_range(cam: F64, obstacles: F64, bearings: F64, p: CoverageParams) -> F64:

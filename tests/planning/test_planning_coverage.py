@@ -158,20 +158,23 @@ def test_a_wall_is_what_the_sonar_finds_at_three_looks_and_its_beams_can_clear_i
     assert cov.walls[cov._cells(np.array([[-2.0, 0.0]]))].all()
 
 
-def test_a_frontier_point_pulls_by_the_unseen_floor_round_it() -> None:
+def test_a_frontier_point_pulls_by_the_unseen_floor_a_look_from_it_would_show() -> None:
     cov = FloorCoverage()
     cov._ensure(np.array([-3.0, -3.0]), np.array([6.0, 6.0]))
     x = cov.origin[0] + (np.arange(cov.seen.shape[1]) + 0.5) * 0.1
     y = cov.origin[1] + (np.arange(cov.seen.shape[0]) + 0.5) * 0.1
     gx, gy = np.meshgrid(x, y)
     cov.seen[:] = gx < 3.0  # an unseen room beyond x = 3 ...
-    cov.seen[np.hypot(gx - 1.0, gy - 1.0) < 0.2] = False  # ... and a speck behind a box
-    w = cov.gain(np.array([[2.95, 0.0], [1.25, 1.0], [-2.0, -2.0]]))
-    assert w[0] > 0.8  # the room's rim: about half of its disc unseen
-    assert 0.1 <= w[1] < 0.3  # the speck's
-    assert w[2] == 0.1  # nothing unseen near: the floor weight
-    cov.walls[gx > 3.0] = True  # unless what lies beyond is wall
-    assert cov.gain(np.array([[2.95, 0.0]]))[0] < 0.2
+    cov.seen[np.hypot(gx + 1.0, gy + 1.0) < 0.2] = False  # ... and a speck behind a box, out of its view
+    w = cov.gain(np.array([[2.95, 0.0], [-0.75, -1.0], [-2.0, 2.0]]), NONE)
+    assert w[0] == 1.0  # the room's rim: half a disc of 3 m unseen
+    assert w[1] < 0.3  # the speck's
+    assert w[2] == 0.1  # nothing unseen in view: the floor weight
+    # a wall along x = 3 with a door at |y| < 0.5: its foot shows nothing, the doorway the room
+    cov.walls[(np.abs(gx - 3.05) < 0.06) & (np.abs(gy) > 0.5)] = True
+    foot, door = cov.gain(np.array([[2.95, 2.0], [2.6, 0.0]]), NONE)
+    assert foot < 0.3 and door == 1.0
+    assert cov.gain(np.array([[2.6, 0.0]]), wall(3.2, -0.6, 0.6))[0] < 0.3  # a box in the doorway hides it
 
 
 def test_the_floor_band_of_a_level_and_of_a_tilted_camera() -> None:
@@ -256,3 +259,18 @@ def test_evidence_giving_out_at_one_range_is_no_wall_however_often_it_is_seen() 
     # ends under the robot (no evidence at all on a bearing) say nothing
     cov.add_ends(np.array([1.0, 0.0]), ends_on_bearings((1.0, 0.0), lambda b: np.full(len(b), 0.1)), near=0.2)
     assert not cov.walls.any()
+
+
+def test_floor_ends_bound_the_floor_from_where_they_were_measured_not_from_the_camera() -> None:
+    # a camera on an arm 0.21 m ahead of the PTU axis; the scan found no floor evidence on any
+    # bearing (ends 0.1 m from the axis): seen from the camera those ends lie behind it and hid nothing
+    arm = CameraMount(0.21, 0.0, 0.5)
+    ends = ends_on_bearings((0.0, 0.0), lambda b: np.full(len(b), 0.1))
+    leaky = FloorCoverage()
+    assert leaky.add_look([(camera_pose(0.0, 0.0, 0.0, arm), INTR)], ends, 2.0) > 50
+    cov = FloorCoverage()
+    assert cov.add_look([(camera_pose(0.0, 0.0, 0.0, arm), INTR)], NONE, 2.0, (np.zeros(2), ends)) == 0
+    # evidence to 2 m ahead: counted to there, not beyond
+    far = ends_on_bearings((0.0, 0.0), lambda b: np.where(np.cos(b) > 0.9, 2.0, 0.1))
+    cov.add_look([(camera_pose(0.0, 0.0, 0.0, arm), INTR)], NONE, 2.0, (np.zeros(2), far))
+    assert seen_at(cov, 1.85, 0.0) and not seen_at(cov, 2.3, 0.0)
