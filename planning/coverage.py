@@ -27,7 +27,13 @@ The Boticelli method says where its evidence of the floor ended on every bearing
 ends bound the floor a LOOK counts as seen like obstacles do. A B12 has no sonar, and by the camera
 model alone it counted the floor up to 3 m behind the office's plain walls as seen: its frontier
 lay outside the room, and the robot rarely left by the door. A bearing whose evidence gave out on
-open floor is counted only as far as it went: seen again from nearer, later.
+open floor is counted only as far as it went: seen again from nearer, later. The ends bound it
+from the PTU axis they were measured from (`add_look`), and where several LOOKs' ends agree from
+ranges well apart they mark a wall's foot (`add_ends`), a wall like the sonar's for the frontier.
+
+An exploration point pulls by the unseen floor a look from it would show (`gain`, rays stopped by
+walls and obstacles), relative to the best: a doorway onto an unseen corridor over the foot of a
+plain wall or a point amid floor already seen.
 
 A camera sees the floor only in a band in front of it (`floor_band`: a level camera at 0.5 m
 nothing nearer than 1.2 m), so a robot standing on a frontier point does not see past it: the
