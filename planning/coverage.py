@@ -231,33 +231,17 @@ class FloorCoverage:
         camera on the Boticelli arm stands 0.21 m off the axis, and the ends of bearings with no
         evidence (0.1 m from the axis) hid nothing from it (office, first LOOK in the start
         corner: 716 of 1674 cells counted seen lay behind the plain walls)."""
-        new, looked = 0, []
+        new, tried = 0, []
         limit = None if ends is None else _end_limit(*ends, self.params)
         for pose, intr in views:
             n, rr, cc, d = self._view(pose, intr, obstacles, limit)
             new += n
-            close = d <= near
-            looked.append((np.asarray(pose.position[:2], np.float64), rr[close], cc[close]))
-        # a try at a cell is a view that went no further: the floor just beyond it on the same
-        # ray still unseen (what hides floor seen past a door's side was no try of it: a corridor's
-        # frontier seen from the room was given up before the robot stood in the doorway)
-        tried = [self._beyond_unseen(*t) for t in looked]
+            tried.append(np.ravel_multi_index((rr[d <= near], cc[d <= near]), self.tries.shape))
         if tried:
             cells = np.unique(np.concatenate(tried))
             flat = self.tries.reshape(-1)
             flat[cells] = np.minimum(flat[cells].astype(int) + 1, 255)
         return new
-
-    def _beyond_unseen(self, cam: F64, rr: NDArray[np.intp], cc: NDArray[np.intp]) -> NDArray[np.intp]:
-        """Flat indices of the cells (rr, cc) whose next cell on the ray from `cam` is unseen."""
-        res = self.params.resolution
-        xy = self._centres(rr, cc)
-        v = xy - cam
-        beyond = xy + 1.5 * res * v / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)[:, None]
-        br, bc, inside = self._index(beyond)
-        unseen = ~inside.copy()
-        unseen[inside] = ~self.seen[br[inside], bc[inside]]
-        return np.ravel_multi_index((rr[unseen], cc[unseen]), self.tries.shape)
 
     def tried(self, pts: F64) -> NDArray[np.intp]:
         """How many LOOKs saw the cell of each point (N, 2) from near (0 outside the raster)."""
