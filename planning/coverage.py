@@ -373,26 +373,22 @@ class FloorCoverage:
         if not len(pts) or not self.seen.size:
             return np.ones(len(pts))
         self._ensure(pts.min(axis=0) - p.max_range, pts.max(axis=0) + p.max_range)
-        # one raster: 0 unseen floor, 1 seen, 2 what stops a view
-        cell = self.seen.astype(np.uint8)
-        cell[self.walls] = 2
+        block = self.walls.copy()
         r, c = self._cells(np.asarray(obstacles, np.float64).reshape(-1, 2))
-        cell[r, c] = 2
+        block[r, c] = True
         b = np.linspace(-math.pi, math.pi, p.gain_bearings, endpoint=False)
         rng = (np.arange(math.ceil(p.max_range / res)) + 0.5) * res
-        # the rays' cells relative to the point's cell (B, S)
-        dr = np.round(np.sin(b)[:, None] * rng[None, :] / res).astype(np.intp)
-        dc = np.round(np.cos(b)[:, None] * rng[None, :] / res).astype(np.intp)
-        r0, c0, _ = self._index(pts)
-        rows = np.clip(r0[:, None, None] + dr[None], 0, cell.shape[0] - 1)
-        cols = np.clip(c0[:, None, None] + dc[None], 0, cell.shape[1] - 1)
-        along = cell.ravel()[rows * cell.shape[1] + cols]  # (K, B, S)
-        open_ = np.logical_and.accumulate(along < 2, axis=2)
-        wedge = (rng * res * 2 * math.pi / p.gain_bearings).astype(np.float32)
-        area = (open_ & (along == 0)).reshape(len(pts), -1).astype(np.float32) @ np.tile(wedge, len(b))
+        ray = np.stack([np.cos(b)[:, None] * rng[None, :], np.sin(b)[:, None] * rng[None, :]], axis=-1)  # (B, S, 2)
+        xy = pts[:, None, None, :] + ray[None]  # (K, B, S, 2)
+        rows, cols, inside = self._index(xy.reshape(-1, 2))
+        rows, cols = np.clip(rows, 0, self.seen.shape[0] - 1), np.clip(cols, 0, self.seen.shape[1] - 1)
+        shape = xy.shape[:3]
+        open_ = np.logical_and.accumulate(~block[rows, cols].reshape(shape) & inside.reshape(shape), axis=2)
+        unseen = open_ & ~self.seen[rows, cols].reshape(shape)
+        area = (unseen * (rng * res * 2 * math.pi / p.gain_bearings)[None, None, :]).sum(axis=(1, 2))
         # relative to the best: each point's share of the most any of them would show (a door onto
         # a corridor over the room's last patches), and a speck weak even when only specks are left
-        return np.clip(area.astype(np.float64) / max(float(area.max()), p.gain_ref), p.gain_floor, 1.0)
+        return np.asarray(np.clip(area / max(float(area.max()), p.gain_ref), p.gain_floor, 1.0))
 
     def targets(
         self, pts: F64, start: tuple[float, float], clearance: float, weights: F64 | None = None
