@@ -31,10 +31,6 @@ open floor is counted only as far as it went: seen again from nearer, later. The
 from the PTU axis they were measured from (`add_look`), and where several LOOKs' ends agree from
 ranges well apart they mark a wall's foot (`add_ends`), a wall like the sonar's for the frontier.
 
-An exploration point pulls by the unseen floor a look from it would show (`gain`, rays stopped by
-walls and obstacles), relative to the best: a doorway onto an unseen corridor over the foot of a
-plain wall or a point amid floor already seen.
-
 A camera sees the floor only in a band in front of it (`floor_band`: a level camera at 0.5 m
 nothing nearer than 1.2 m), so a robot standing on a frontier point does not see past it: the
 floor just beyond stays in its blind zone (corridor, edge camera: explore ended with the floor
@@ -66,8 +62,8 @@ class CoverageParams:
     min_frontier: int = 3  # frontier cells a thinning cell needs to give a point (ignores specks)
     wall_looks: int = 3  # LOOKs in a row the sonar must find a cell occupied before it is a wall
     behind_weight: float = 0.25  # cone weight of an exploration point behind a wall the sonar found
-    gain_bearings: int = 72  # `gain`: the unseen floor a look all round would see, along this many bearings, ...
-    gain_ref: float = 1.5  # [m^2] ... over the most of any point, or at least this (~half a 1 m disc) ...
+    gain_radius: float = 1.0  # [m] `gain`: the unseen share of the floor within this of a frontier point ...
+    gain_ref: float = 0.5  # ... over this is its weight (the rim of an open unseen area has about half) ...
     gain_floor: float = 0.1  # ... but at least this
     waypoint_reach: float = 0.5  # [m] `targets` keeps its waypoint until the robot is this near it
     normal_radius: float = 0.8  # [m] `viewpoints`: the seen side of a frontier point, over this disc
@@ -85,8 +81,8 @@ class CoverageParams:
             raise ValueError("coverage: wall_looks and foot_views must be >= 1")
         if not (self.foot_range_gap >= 0 and self.foot_pass >= 0 and self.foot_spread >= 0):
             raise ValueError("coverage: foot_range_gap, foot_spread and foot_pass must be >= 0")
-        if not (self.gain_bearings >= 4 and self.gain_ref > 0 and self.waypoint_reach > 0 and self.normal_radius > 0):
-            raise ValueError("coverage: gain_bearings >= 4, gain_ref, waypoint_reach and normal_radius > 0")
+        if not (self.gain_radius > 0 and self.gain_ref > 0 and self.waypoint_reach > 0 and self.normal_radius > 0):
+            raise ValueError("coverage: gain_radius, gain_ref, waypoint_reach and normal_radius must be > 0")
 
 
 class FloorCoverage:
@@ -358,37 +354,22 @@ class FloorCoverage:
         c = np.clip(rc[..., 0], 0, free.shape[1] - 1)
         return np.asarray(free[r, c].all(axis=1))
 
-    def gain(self, pts: F64, obstacles: F64) -> F64:
-        """Cone weights (K,) in [gain_floor, 1] of exploration points (K, 2): the unseen floor
-        [m^2] a look all round from each would see, over the most of any of them (at least
-        `gain_ref`). Along `gain_bearings`
-        bearings out to `max_range`, each ray stops at the first wall cell or cell with an
-        obstacle point (N, 2) [m] in it; every unseen cell it passes counts its share of the ray's
-        wedge. Unseen floor near a point was the measure before: it rated the frontier at a plain
-        wall's foot (the unseen cells behind it) over the doorway the corridor shows through, and
-        a Boticelli exploration point in floor the camera had seen as high as any (office, B12:
-        the robot turned back ~1 m short of the door, or wandered the seen room)."""
+    def gain(self, pts: F64) -> F64:
+        """Cone weights (K,) in [gain_floor, 1] of exploration points (K, 2): the share of the floor
+        within `gain_radius` that is unseen and no wall, over `gain_ref` (the information a look
+        from there may bring: a frontier speck behind a box against the edge of an unseen room)."""
         p, res = self.params, self.params.resolution
         pts = np.asarray(pts, np.float64).reshape(-1, 2)
         if not len(pts) or not self.seen.size:
             return np.ones(len(pts))
-        self._ensure(pts.min(axis=0) - p.max_range, pts.max(axis=0) + p.max_range)
-        block = self.walls.copy()
-        r, c = self._cells(np.asarray(obstacles, np.float64).reshape(-1, 2))
-        block[r, c] = True
-        b = np.linspace(-math.pi, math.pi, p.gain_bearings, endpoint=False)
-        rng = (np.arange(math.ceil(p.max_range / res)) + 0.5) * res
-        ray = np.stack([np.cos(b)[:, None] * rng[None, :], np.sin(b)[:, None] * rng[None, :]], axis=-1)  # (B, S, 2)
-        xy = pts[:, None, None, :] + ray[None]  # (K, B, S, 2)
-        rows, cols, inside = self._index(xy.reshape(-1, 2))
-        rows, cols = np.clip(rows, 0, self.seen.shape[0] - 1), np.clip(cols, 0, self.seen.shape[1] - 1)
-        shape = xy.shape[:3]
-        open_ = np.logical_and.accumulate(~block[rows, cols].reshape(shape) & inside.reshape(shape), axis=2)
-        unseen = open_ & ~self.seen[rows, cols].reshape(shape)
-        area = (unseen * (rng * res * 2 * math.pi / p.gain_bearings)[None, None, :]).sum(axis=(1, 2))
-        # relative to the best: each point's share of the most any of them would show (a door onto
-        # a corridor over the room's last patches), and a speck weak even when only specks are left
-        return np.asarray(np.clip(area / max(float(area.max()), p.gain_ref), p.gain_floor, 1.0))
+        k = 2 * round(p.gain_radius / res) + 1
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)).astype(np.float32)
+        unseen = (~self.seen & ~self.walls).astype(np.float32)
+        share = cv2.filter2D(unseen, -1, disc / disc.sum(), borderType=cv2.BORDER_CONSTANT)
+        rows, cols, inside = self._index(pts)
+        out = np.ones(len(pts))  # outside the raster: all unseen
+        out[inside] = share[rows[inside], cols[inside]]
+        return np.clip(out / p.gain_ref, p.gain_floor, 1.0)
 
     def targets(
         self, pts: F64, start: tuple[float, float], clearance: float, weights: F64 | None = None
