@@ -122,10 +122,14 @@ def test_brief_gates_are_reported(results: dict[tuple[bool, int], dict[str, Any]
 async def test_robotd_eval_office(tmp_path: Path) -> None:
     """The acceptance drive through `robotd eval` (seed 0, ~15 s): accurate, few false features.
 
-    The daemon's timing makes runs vary a little (one feature more or less: where the base stops
-    depends on when the scaled sim clock sees the stop); the bounds hold with a margin over seeds
-    0-4 (found 5-7 of 16, placeable 0.45-0.70, false 0-2 of 6-7, median 8-15 mm; a CI run of seed 0
-    gave 2 false of 7, so the bound is 2). The other worlds (config/routes/edges-cluttered.yaml,
+    The daemon's timing makes runs of the same seed differ: where the base stops depends on when
+    the scaled sim clock sees the stop, and the frames' noise on how many the camera rendered. Over
+    15 runs of seed 0 on 2 idle cores, and 1 beside 3 busy processes (session 24): found 3-6 of 16,
+    placeable 0.30-0.60, false 0-3 of 6-7, median 7.6-32.2 mm; 3 of the 16 runs would have failed
+    the earlier bounds (found >= 4, false <= 2, median <= 30 mm), one of them in CI. The third
+    feature sits near the 50 mm match radius (11-60 mm), so it flips between found and false. The
+    bounds below hold over every run measured, with a margin on the median; the offline tests above
+    assert the accuracy on fixed frames. The other worlds (config/routes/edges-cluttered.yaml,
     edges-arena.yaml) are not asserted: there the method finds 20-60 % of the placeable edges with
     0-80 % false features (see the report of issue 5).
     """
@@ -141,6 +145,6 @@ async def test_robotd_eval_office(tmp_path: Path) -> None:
         f"({m['false_fraction']:.0%})"
     )
     assert res["frames"] == 20
-    assert m["feature_median_error_m"] is not None and m["feature_median_error_m"] <= 0.03
-    assert m["edges_found"] >= 4 and m["found_fraction_placeable"] >= 0.35
-    assert m["false_features"] <= 2
+    assert m["feature_median_error_m"] is not None and m["feature_median_error_m"] <= 0.04
+    assert m["edges_found"] >= 3 and m["found_fraction_placeable"] >= 0.3
+    assert m["false_features"] <= 3
