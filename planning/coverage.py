@@ -227,17 +227,9 @@ class FloorCoverage:
         camera on the Boticelli arm stands 0.21 m off the axis, and the ends of bearings with no
         evidence (0.1 m from the axis) hid nothing from it (office, first LOOK in the start
         corner: 716 of 1674 cells counted seen lay behind the plain walls)."""
-        new, tried = 0, []
-        limit = None if ends is None else _end_limit(*ends, self.params)
-        for pose, intr in views:
-            n, rr, cc, d = self._view(pose, intr, obstacles, limit)
-            new += n
-            tried.append(np.ravel_multi_index((rr[d <= near], cc[d <= near]), self.tries.shape))
-        if tried:
-            cells = np.unique(np.concatenate(tried))
-            flat = self.tries.reshape(-1)
-            flat[cells] = np.minimum(flat[cells].astype(int) + 1, 255)
-        return new
+        if not views:
+            return 0
+        return self._look(views, obstacles, near, None if ends is None else _end_limit(*ends, self.params))
 
     def tried(self, pts: F64) -> NDArray[np.intp]:
         """How many LOOKs saw the cell of each point (N, 2) from near (0 outside the raster)."""
@@ -254,42 +246,54 @@ class FloorCoverage:
     def add_view(self, pose: CameraPose, intrinsics: Intrinsics, obstacles: F64) -> int:
         """Mark the floor this frame sees (hidden behind `obstacles` and the walls); returns how
         many cells were new."""
-        return self._view(pose, intrinsics, obstacles)[0]
+        return self._look([(pose, intrinsics)], obstacles, -1.0, None)
 
-    def _view(
+    def _look(
         self,
-        pose: CameraPose,
-        intrinsics: Intrinsics,
+        views: Sequence[tuple[CameraPose, Intrinsics]],
         obstacles: F64,
-        limit: Callable[[F64], NDArray[np.bool_]] | None = None,
-    ) -> tuple[int, NDArray[np.intp], NDArray[np.intp], F64]:
-        """`add_view`: the new cells, and the seen cells' rows, columns and distances [m] from the camera."""
+        near: float,
+        limit: Callable[[F64], NDArray[np.bool_]] | None,
+    ) -> int:
+        """`add_look`. The frames of a scan stand within the arm's reach of one another, so the
+        cells they may see, the LOOK's floor-end bound and the walls are found once for all of
+        them (Boticelli: 30 frames a LOOK, 41 -> ~15 ms)."""
         p, res = self.params, self.params.resolution
-        cam = np.asarray(pose.position, np.float64)
-        lo, hi = cam[:2] - p.max_range, cam[:2] + p.max_range
+        cams = np.array([np.asarray(pose.position, np.float64)[:2] for pose, _ in views])
+        lo, hi = cams.min(axis=0) - p.max_range, cams.max(axis=0) + p.max_range
         self._ensure(lo, hi)
-        walls = self.wall_points(float(cam[0]), float(cam[1]), p.max_range)
-        obstacles = np.vstack([np.asarray(obstacles, np.float64).reshape(-1, 2), walls]) if len(walls) else obstacles
-        c0, r0 = np.floor((lo - self.origin) / res).astype(int)
-        n = math.ceil(2 * p.max_range / res) + 1
-        cols, rows = np.arange(c0, c0 + n), np.arange(r0, r0 + n)
-        gx, gy = np.meshgrid(self.origin[0] + (cols + 0.5) * res, self.origin[1] + (rows + 0.5) * res)
-        pts = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
-        d = np.hypot(pts[:, 0] - cam[0], pts[:, 1] - cam[1])
-        uv, front = project(pts, pose, intrinsics)
-        ok = front & (d <= p.max_range)
-        u, v = uv[:, 0], uv[:, 1]
-        ok &= (u >= 0) & (u <= intrinsics.width - 1) & (v >= 0) & (v <= intrinsics.height - 1)
-        ok &= d < occluding_range(cam[:2], obstacles, np.arctan2(pts[:, 1] - cam[1], pts[:, 0] - cam[0]), p)
+        c0, r0 = np.maximum(np.floor((lo - self.origin) / res).astype(int), 0)
+        c1, r1 = np.minimum(np.ceil((hi - self.origin) / res).astype(int), self.seen.shape[::-1])
+        rows, cols = np.arange(r0, r1), np.arange(c0, c1)
+        rr, cc = (a.ravel() for a in np.meshgrid(rows, cols, indexing="ij"))
+        pts = self._centres(rr, cc)
         if limit is not None:
-            ok &= limit(pts[:, :2])
-        rr, cc = np.meshgrid(rows, cols, indexing="ij")
-        rr, cc, d = rr.ravel()[ok], cc.ravel()[ok], d[ok]
-        inside = (rr >= 0) & (rr < self.seen.shape[0]) & (cc >= 0) & (cc < self.seen.shape[1])
-        rr, cc, d = rr[inside], cc[inside], d[inside]
-        new = int(np.count_nonzero(~self.seen[rr, cc]))
-        self.seen[rr, cc] = True
-        return new, rr, cc, d
+            keep = limit(pts)
+            rr, cc, pts = rr[keep], cc[keep], pts[keep]
+        mid = (lo + hi) / 2
+        # walls beyond a camera's max_range only hide floor beyond it: a superset is harmless
+        walls = self.wall_points(float(mid[0]), float(mid[1]), float(np.hypot(*(hi - mid))))
+        obstacles = np.asarray(obstacles, np.float64).reshape(-1, 2)
+        if len(walls):
+            obstacles = np.vstack([obstacles, walls])
+        seen = np.zeros(len(pts), bool)
+        near_seen = np.zeros(len(pts), bool)
+        pts3 = np.column_stack([pts, np.zeros(len(pts))])
+        for (pose, intr), cam in zip(views, cams, strict=True):
+            d = np.hypot(pts[:, 0] - cam[0], pts[:, 1] - cam[1])
+            idx = np.flatnonzero(d <= p.max_range)
+            uv, front = project(pts3[idx], pose, intr)
+            u, v = uv[:, 0], uv[:, 1]
+            ok = front & (u >= 0) & (u <= intr.width - 1) & (v >= 0) & (v <= intr.height - 1)
+            q = pts[idx]
+            ok &= d[idx] < occluding_range(cam, obstacles, np.arctan2(q[:, 1] - cam[1], q[:, 0] - cam[0]), p)
+            seen[idx[ok]] = True
+            near_seen[idx[ok & (d[idx] <= near)]] = True
+        new = int(np.count_nonzero(~self.seen[rr[seen], cc[seen]]))
+        self.seen[rr[seen], cc[seen]] = True
+        r, c = rr[near_seen], cc[near_seen]
+        self.tries[r, c] = np.minimum(self.tries[r, c].astype(int) + 1, 255)
+        return new
 
     def frontier(self, obstacles: F64, clearance: float) -> F64:
         """Exploration points (K, 2) [m]: thinned frontier cells at least `clearance` from
