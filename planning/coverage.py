@@ -232,7 +232,8 @@ class FloorCoverage:
         return self._look(views, obstacles, near, None if ends is None else _end_limit(*ends, self.params))
 
     def tried(self, pts: F64) -> NDArray[np.intp]:
-        """How many LOOKs saw the cell of each point (N, 2) from near (0 outside the raster)."""
+        """How many LOOKs saw the cell of each point (N, 2) from near and no further on that ray
+        (0 outside the raster)."""
         rows, cols, inside = self._index(pts)
         out = np.zeros(len(rows), np.intp)
         out[inside] = self.tries[rows[inside], cols[inside]]
@@ -277,7 +278,7 @@ class FloorCoverage:
         if len(walls):
             obstacles = np.vstack([obstacles, walls])
         seen = np.zeros(len(pts), bool)
-        near_seen = np.zeros(len(pts), bool)
+        looked = []  # per frame: the cells it saw from within `near`
         pts3 = np.column_stack([pts, np.zeros(len(pts))])
         for (pose, intr), cam in zip(views, cams, strict=True):
             d = np.hypot(pts[:, 0] - cam[0], pts[:, 1] - cam[1])
@@ -288,12 +289,30 @@ class FloorCoverage:
             q = pts[idx]
             ok &= d[idx] < occluding_range(cam, obstacles, np.arctan2(q[:, 1] - cam[1], q[:, 0] - cam[0]), p)
             seen[idx[ok]] = True
-            near_seen[idx[ok & (d[idx] <= near)]] = True
+            looked.append((cam, idx[ok & (d[idx] <= near)]))
         new = int(np.count_nonzero(~self.seen[rr[seen], cc[seen]]))
         self.seen[rr[seen], cc[seen]] = True
-        r, c = rr[near_seen], cc[near_seen]
-        self.tries[r, c] = np.minimum(self.tries[r, c].astype(int) + 1, 255)
+        # a try at a cell is a view that went no further: the floor just beyond it on the same ray
+        # still unseen. What hides the floor seen past a door's side was no try of it (office,
+        # Boticelli explore: the corridor's frontier, seen from the room, was given up after three
+        # LOOKs 1-2 m short of the doorway, and the robot declared the office explored at 0.71).
+        tried = [self._beyond_unseen(cam, rr[i], cc[i]) for cam, i in looked]
+        if tried:
+            cells = np.unique(np.concatenate(tried))
+            flat = self.tries.reshape(-1)
+            flat[cells] = np.minimum(flat[cells].astype(int) + 1, 255)
         return new
+
+    def _beyond_unseen(self, cam: F64, rr: NDArray[np.intp], cc: NDArray[np.intp]) -> NDArray[np.intp]:
+        """Flat indices of the cells (rr, cc) whose next cell on the ray from `cam` is unseen."""
+        res = self.params.resolution
+        xy = self._centres(rr, cc)
+        v = xy - cam
+        beyond = xy + 1.5 * res * v / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)[:, None]
+        br, bc, inside = self._index(beyond)
+        unseen = ~inside
+        unseen[inside] = ~self.seen[br[inside], bc[inside]]
+        return np.ravel_multi_index((rr[unseen], cc[unseen]), self.tries.shape)
 
     def frontier(self, obstacles: F64, clearance: float) -> F64:
         """Exploration points (K, 2) [m]: thinned frontier cells at least `clearance` from

@@ -102,16 +102,18 @@ def test_the_frontier_beyond_a_door_gives_a_waypoint_in_the_doorway() -> None:
 
 def test_a_look_tries_the_floor_it_sees_from_near_once_however_many_frames_saw_it() -> None:
     # a frontier point is given up after a few tries: LOOKs that saw it from near and still left
-    # the floor beyond unseen; standing beside it, looking away, is no try
+    # the floor beyond it unseen; standing beside it, looking away, is no try
     cov = FloorCoverage(CoverageParams(max_range=3.0))
+    box = np.array([[1.95, 0.0]])  # hides the floor beyond 1.9 m on its bearing
     frames = [(camera_pose(0.0, 0.0, a, MOUNT), INTR) for a in (0.0, 0.05)]  # two frames, one LOOK
-    assert cov.add_look(frames, NONE, near=2.0) > 0
-    near, far = np.array([[1.8, 0.0]]), np.array([[2.8, 0.0]])
-    assert seen_at(cov, 1.8, 0.0) and seen_at(cov, 2.8, 0.0)
+    assert cov.add_look(frames, box, near=2.0) > 0
+    near, far, open_ = np.array([[1.85, 0.0]]), np.array([[2.8, 0.5]]), np.array([[1.8, 0.5]])
+    assert seen_at(cov, 1.85, 0.0) and seen_at(cov, 2.8, 0.5) and not seen_at(cov, 2.1, 0.0)
     assert cov.tried(near)[0] == 1 and cov.tried(far)[0] == 0  # seen from 2.8 m: not near enough to try
-    cov.add_look([(camera_pose(1.5, 0.0, math.pi, MOUNT), INTR)], NONE, near=2.0)  # beside it, looking away
+    assert cov.tried(open_)[0] == 0  # the view went on past it: no try, whatever else lies round it
+    cov.add_look([(camera_pose(1.5, 0.0, math.pi, MOUNT), INTR)], box, near=2.0)  # beside it, looking away
     assert cov.tried(near)[0] == 1
-    cov.add_look([(camera_pose(0.2, 0.0, 0.0, MOUNT), INTR)], NONE, near=2.0)
+    cov.add_look([(camera_pose(0.2, 0.0, 0.0, MOUNT), INTR)], box, near=2.0)
     assert cov.tried(near)[0] == 2 and cov.tried(np.array([[40.0, 0.0]]))[0] == 0  # outside the raster: none
 
 
