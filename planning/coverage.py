@@ -65,6 +65,8 @@ class CoverageParams:
     gain_radius: float = 1.0  # [m] `gain`: the unseen share of the floor within this of a frontier point ...
     gain_ref: float = 0.5  # ... over this is its weight (the rim of an open unseen area has about half) ...
     gain_floor: float = 0.1  # ... but at least this
+    view_bearings: int = 72  # `view_gain`: the unseen floor a look all round would see, along this many bearings, ...
+    view_ref: float = 1.5  # [m^2] ... over the most of any point, or at least this (~half a 1 m disc)
     waypoint_reach: float = 0.5  # [m] `targets` keeps its waypoint until the robot is this near it
     normal_radius: float = 0.8  # [m] `viewpoints`: the seen side of a frontier point, over this disc
     foot_views: int = 3  # `add_ends`: LOOKs whose floor evidence ended in a cell before it is a wall's foot ...
@@ -393,6 +395,42 @@ class FloorCoverage:
         out = np.ones(len(pts))  # outside the raster: all unseen
         out[inside] = share[rows[inside], cols[inside]]
         return np.clip(out / p.gain_ref, p.gain_floor, 1.0)
+
+    def view_gain(self, pts: F64, obstacles: F64) -> F64:
+        """Cone weights (K,) in [gain_floor, 1] of exploration points (K, 2): the unseen floor
+        [m^2] a look all round from each would see, over the most of any of them (at least
+        `view_ref`). Along `view_bearings` bearings out to `max_range`, each ray stops at the first
+        wall cell or cell with an obstacle point (N, 2) [m] in it; every unseen cell it passes
+        counts its share of the ray's wedge. `gain` rates the frontier at a plain wall's foot (the
+        unseen cells behind it) over the doorway a corridor shows through, and cannot rate a
+        Boticelli exploration point amid floor already seen (office, Boticelli explore, seed 4: 40
+        cycles on the room's exploration points after the whole room was seen, the corridor's
+        point 1.0 among them)."""
+        p, res = self.params, self.params.resolution
+        pts = np.asarray(pts, np.float64).reshape(-1, 2)
+        if not len(pts) or not self.seen.size:
+            return np.ones(len(pts))
+        self._ensure(pts.min(axis=0) - p.max_range, pts.max(axis=0) + p.max_range)
+        # one raster: 0 unseen floor, 1 seen, 2 what stops a view
+        cell = self.seen.astype(np.uint8)
+        cell[self.walls] = 2
+        r, c = self._cells(np.asarray(obstacles, np.float64).reshape(-1, 2))
+        cell[r, c] = 2
+        b = np.linspace(-math.pi, math.pi, p.view_bearings, endpoint=False)
+        rng = (np.arange(math.ceil(p.max_range / res)) + 0.5) * res
+        # the rays' cells relative to the point's cell (B, S)
+        dr = np.round(np.sin(b)[:, None] * rng[None, :] / res).astype(np.intp)
+        dc = np.round(np.cos(b)[:, None] * rng[None, :] / res).astype(np.intp)
+        r0, c0, _ = self._index(pts)
+        rows = np.clip(r0[:, None, None] + dr[None], 0, cell.shape[0] - 1)
+        cols = np.clip(c0[:, None, None] + dc[None], 0, cell.shape[1] - 1)
+        along = cell.ravel()[rows * cell.shape[1] + cols]  # (K, B, S)
+        open_ = np.logical_and.accumulate(along < 2, axis=2)
+        wedge = (rng * res * 2 * math.pi / p.view_bearings).astype(np.float32)
+        area = (open_ & (along == 0)).reshape(len(pts), -1).astype(np.float32) @ np.tile(wedge, len(b))
+        # relative to the best: each point's share of the most any of them would show (a door onto
+        # a corridor over the room's last patches), and a speck weak even when only specks are left
+        return np.clip(area.astype(np.float64) / max(float(area.max()), p.view_ref), p.gain_floor, 1.0)
 
     def targets(
         self, pts: F64, start: tuple[float, float], clearance: float, weights: F64 | None = None

@@ -151,6 +151,7 @@ class Cycle:
         self.polygons: deque[np.ndarray] = deque(maxlen=POLYGONS_KEPT)  # navigation polygons so far (odometry)
         self.coverage = FloorCoverage()  # the floor the camera has seen: frontier = exploration points
         self.frontier = np.zeros((0, 2))
+        self._gain_obstacles = np.zeros((0, 2))  # what stops a view in `coverage.view_gain` (last frontier update)
         self.progress = ExploreProgress()  # explore: dithering in place gives up what it pursues
         self._new_cells = 0  # floor cells the last LOOK saw first
         # where to look at each frontier point from and the heading that faces it (NaN: none)
@@ -382,6 +383,7 @@ class Cycle:
             occ = self.sonar_grid.occupied_points(look.pose.x, look.pose.y, self.coverage.params.max_range, False)
         if len(occ):
             obstacles = np.vstack([obstacles, thin_points(occ, 0.1)])
+        self._gain_obstacles = obstacles
         # what the sonar placed from near (narrow arcs, no bridged passages) is a wall until its beams pass there
         x, y = look.pose.x, look.pose.y
         self.coverage.add_walls(self.sonar_grid.occupied_points(x, y, SONAR_OBSTACLE_RANGE),
@@ -604,8 +606,15 @@ class Cycle:
         feats = tuple(f for u in updates.values() for f in u.features)
         attract = np.vstack([self.exploration, self.frontier_views])
         headings = np.concatenate([np.full(len(self.exploration), np.nan), self.frontier_headings])
-        # a frontier point pulls by how much unseen floor lies round it (a speck behind a box, little)
-        weights = np.concatenate([np.ones(len(self.exploration)), self.coverage.gain(self.frontier)])
+        if self.control.state.mode == "explore":  # not auto's search for a way to the goal
+            # every point pulls by the unseen floor a look from there would show (a speck behind a
+            # box, or a Boticelli exploration point amid floor the camera has seen: little)
+            weights = self.coverage.view_gain(np.vstack([self.exploration, self.frontier]), self._gain_obstacles)
+        else:
+            # the search for a goal: a frontier point pulls by how much unseen floor lies round it.
+            # The view gain here drew the focus robot into the office's doorway, 0.84-0.96 m from
+            # the goal post at its 80-cycle budget, in two CI runs (session 23).
+            weights = np.concatenate([np.ones(len(self.exploration)), self.coverage.gain(self.frontier)])
         region = np.array(self.cfg.planning.explore_region, dtype=np.float64).reshape(-1, 2)
         if len(region) and len(attract):
             inside = inside_polygon(attract, region)

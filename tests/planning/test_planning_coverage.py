@@ -176,6 +176,26 @@ def test_a_frontier_point_pulls_by_the_unseen_floor_round_it() -> None:
     assert cov.gain(np.array([[2.95, 0.0]]))[0] < 0.2
 
 
+def test_in_explore_a_point_pulls_by_the_unseen_floor_a_look_from_it_would_show() -> None:
+    cov = FloorCoverage()
+    cov._ensure(np.array([-3.0, -3.0]), np.array([6.0, 6.0]))
+    x = cov.origin[0] + (np.arange(cov.seen.shape[1]) + 0.5) * 0.1
+    y = cov.origin[1] + (np.arange(cov.seen.shape[0]) + 0.5) * 0.1
+    gx, gy = np.meshgrid(x, y)
+    cov.seen[:] = gx < 3.0  # an unseen room beyond x = 3 ...
+    cov.seen[np.hypot(gx + 1.0, gy + 1.0) < 0.2] = False  # ... and a speck behind a box, out of its view
+    w = cov.view_gain(np.array([[2.95, 0.0], [-0.75, -1.0], [-2.0, 2.0]]), NONE)
+    assert w[0] == 1.0  # the room's rim: half a disc of 3 m unseen
+    assert w[1] < 0.3  # the speck's
+    assert w[2] == 0.1  # nothing unseen in view: the floor weight
+    # a wall along x = 3 with a door at |y| < 0.5: its foot shows nothing, the doorway the room
+    cov.walls[(np.abs(gx - 3.05) < 0.06) & (np.abs(gy) > 0.5)] = True
+    foot, door = cov.view_gain(np.array([[2.95, 2.0], [2.6, 0.0]]), NONE)
+    assert foot < 0.3 and door == 1.0
+    assert cov.gain(np.array([[2.95, 2.0]]))[0] > 0.3  # (the unseen floor near the foot rates it higher)
+    assert cov.view_gain(np.array([[2.6, 0.0]]), wall(3.2, -0.6, 0.6))[0] < 0.3  # a box in the doorway hides it
+
+
 def test_the_floor_band_of_a_level_and_of_a_tilted_camera() -> None:
     # level at 0.5 m, 45 deg vertical field (240 / 320 of 60 deg wide): floor from 0.5 / tan(22.5 deg)
     near, far = floor_band(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, 3.0)
