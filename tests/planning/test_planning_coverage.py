@@ -160,13 +160,19 @@ def test_a_wall_is_what_the_sonar_finds_at_three_looks_and_its_beams_can_clear_i
     assert cov.walls[cov._cells(np.array([[-2.0, 0.0]]))].all()
 
 
-def test_a_frontier_point_pulls_by_the_unseen_floor_round_it() -> None:
+def room_unseen_beyond_x3() -> tuple[FloorCoverage, np.ndarray, np.ndarray]:
+    """A raster seen up to x = 3 m and unseen beyond, with its cell centres' x and y."""
     cov = FloorCoverage()
     cov._ensure(np.array([-3.0, -3.0]), np.array([6.0, 6.0]))
     x = cov.origin[0] + (np.arange(cov.seen.shape[1]) + 0.5) * 0.1
     y = cov.origin[1] + (np.arange(cov.seen.shape[0]) + 0.5) * 0.1
     gx, gy = np.meshgrid(x, y)
-    cov.seen[:] = gx < 3.0  # an unseen room beyond x = 3 ...
+    cov.seen[:] = gx < 3.0
+    return cov, gx, gy
+
+
+def test_a_frontier_point_pulls_by_the_unseen_floor_round_it() -> None:
+    cov, gx, gy = room_unseen_beyond_x3()  # an unseen room beyond x = 3 ...
     cov.seen[np.hypot(gx - 1.0, gy - 1.0) < 0.2] = False  # ... and a speck behind a box
     w = cov.gain(np.array([[2.95, 0.0], [1.25, 1.0], [-2.0, -2.0]]))
     assert w[0] > 0.8  # the room's rim: about half of its disc unseen
@@ -177,12 +183,7 @@ def test_a_frontier_point_pulls_by_the_unseen_floor_round_it() -> None:
 
 
 def test_in_explore_a_point_pulls_by_the_unseen_floor_a_look_from_it_would_show() -> None:
-    cov = FloorCoverage()
-    cov._ensure(np.array([-3.0, -3.0]), np.array([6.0, 6.0]))
-    x = cov.origin[0] + (np.arange(cov.seen.shape[1]) + 0.5) * 0.1
-    y = cov.origin[1] + (np.arange(cov.seen.shape[0]) + 0.5) * 0.1
-    gx, gy = np.meshgrid(x, y)
-    cov.seen[:] = gx < 3.0  # an unseen room beyond x = 3 ...
+    cov, gx, gy = room_unseen_beyond_x3()  # an unseen room beyond x = 3 ...
     cov.seen[np.hypot(gx + 1.0, gy + 1.0) < 0.2] = False  # ... and a speck behind a box, out of its view
     w = cov.view_gain(np.array([[2.95, 0.0], [-0.75, -1.0], [-2.0, 2.0]]), NONE)
     assert w[0] == 1.0  # the room's rim: half a disc of 3 m unseen
