@@ -260,7 +260,7 @@ class FloorCoverage:
     ) -> int:
         """`add_look`. The frames of a scan stand within the arm's reach of one another, so the
         cells they may see, the LOOK's floor-end bound and the walls are found once for all of
-        them (Boticelli: 30 frames a LOOK, 41 -> ~15 ms)."""
+        them (Boticelli, office: 30 frames a LOOK; the cycle's frontier update 45 -> 18 ms)."""
         p, res = self.params, self.params.resolution
         cams = np.array([np.asarray(pose.position, np.float64)[:2] for pose, _ in views])
         lo, hi = cams.min(axis=0) - p.max_range, cams.max(axis=0) + p.max_range
