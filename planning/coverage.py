@@ -291,7 +291,8 @@ class FloorCoverage:
             q = pts[idx]
             ok &= d[idx] < occluding_range(cam, obstacles, np.arctan2(q[:, 1] - cam[1], q[:, 0] - cam[0]), p)
             seen[idx[ok]] = True
-            looked.append((cam, idx[ok & (d[idx] <= near)]))
+            near_ok = idx[ok & (d[idx] <= near)]
+            looked.append((cam, near_ok[self._beyond_in_frame(cam, pts[near_ok], pose, intr)]))
         new = int(np.count_nonzero(~self.seen[rr[seen], cc[seen]]))
         self.seen[rr[seen], cc[seen]] = True
         # a try at a cell is a view that went no further: the floor just beyond it on the same ray
@@ -305,12 +306,25 @@ class FloorCoverage:
             flat[cells] = np.minimum(flat[cells].astype(int) + 1, 255)
         return new
 
+    def _beyond(self, cam: F64, xy: F64) -> F64:
+        """The next cell's centre past each point (N, 2) on the floor ray from `cam`."""
+        v = xy - cam
+        return xy + 1.5 * self.params.resolution * v / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)[:, None]
+
+    def _beyond_in_frame(self, cam: F64, xy: F64, pose: CameraPose, intr: Intrinsics) -> NDArray[np.bool_]:
+        """Which points (N, 2) have the floor just past them in the frame's image and range: only
+        there can a view that went no further be a try. Where the frame's floor band ends the view
+        stops for the camera's sake (the focus camera's ends 1.3 m out: every LOOK tried the
+        frontier it faced, and a focus robot gave the office up as explored at 0.57)."""
+        b = self._beyond(cam, xy)
+        uv, front = project(np.column_stack([b, np.zeros(len(b))]), pose, intr)
+        u, v = uv[:, 0], uv[:, 1]
+        ok = front & (u >= 0) & (u <= intr.width - 1) & (v >= 0) & (v <= intr.height - 1)
+        return np.asarray(ok & (np.hypot(b[:, 0] - cam[0], b[:, 1] - cam[1]) <= self.params.max_range))
+
     def _beyond_unseen(self, cam: F64, rr: NDArray[np.intp], cc: NDArray[np.intp]) -> NDArray[np.intp]:
         """Flat indices of the cells (rr, cc) whose next cell on the ray from `cam` is unseen."""
-        res = self.params.resolution
-        xy = self._centres(rr, cc)
-        v = xy - cam
-        beyond = xy + 1.5 * res * v / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)[:, None]
+        beyond = self._beyond(cam, self._centres(rr, cc))
         br, bc, inside = self._index(beyond)
         unseen = ~inside
         unseen[inside] = ~self.seen[br[inside], bc[inside]]

@@ -117,6 +117,22 @@ def test_a_look_tries_the_floor_it_sees_from_near_once_however_many_frames_saw_i
     assert cov.tried(near)[0] == 2 and cov.tried(np.array([[40.0, 0.0]]))[0] == 0  # outside the raster: none
 
 
+def test_where_the_frame_ends_the_floor_its_view_stops_at_is_no_try() -> None:
+    # the focus paper's camera sees the floor 0.26 to 1.3 m ahead: the floor past the band's far
+    # end is out of its image, not hidden, however often it looks there
+    focus = Intrinsics.from_fov(640, 480, math.radians(48), math.radians(37))
+    mount = CameraMount(0.0, 0.0, 1.09, tilt0=math.radians(-58))
+    cov = FloorCoverage(CoverageParams(max_range=3.0))
+    for _ in range(3):
+        cov.add_look([(camera_pose(0.0, 0.0, 0.0, mount), focus)], NONE, near=2.0)
+    rim = np.array([[x, 0.0] for x in np.arange(0.3, 1.5, 0.1) if seen_at(cov, x, 0.0)])
+    assert rim[-1, 0] > 1.2 and not seen_at(cov, rim[-1, 0] + 0.1, 0.0)  # the band's far end
+    assert (cov.tried(rim) == 0).all()
+    boxed = FloorCoverage(cov.params)
+    boxed.add_look([(camera_pose(0.0, 0.0, 0.0, mount), focus)], wall(1.0, -0.3, 0.3), near=2.0)
+    assert not seen_at(boxed, 1.05, 0.0) and boxed.tried(np.array([[0.95, 0.0]]))[0] == 1  # a box 1 m out: a try
+
+
 def test_the_waypoint_stays_until_the_robot_is_at_it_or_loses_sight_of_it() -> None:
     # two doors as far from the robot: found afresh each cycle, a step toward one door's waypoint
     # can make the other door nearer, and the robot went to and fro between two poses
