@@ -49,7 +49,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mapping.camera import CameraPose, Intrinsics, project
-from mapping.navpoly import inside_polygon
 
 F64 = NDArray[np.float64]
 
@@ -104,8 +103,6 @@ class FloorCoverage:
         self._end_near = np.zeros((0, 0), np.float32)  # ... the nearest [m] ...
         self._end_far = np.zeros((0, 0), np.float32)  # ... and the farthest range it ended at
         self.waypoint: F64 | None = None  # the last `targets` waypoint [m], kept while it is on the way
-        self._region_key: tuple[object, ...] | None = None  # `_inside`'s cache: raster and region ...
-        self._region_mask = np.zeros((0, 0), bool)  # ... and the cells inside it
 
     def _ensure(self, lo: F64, hi: F64) -> None:
         """Grow the raster (with a margin) to cover [lo, hi]."""
@@ -413,7 +410,7 @@ class FloorCoverage:
         out[inside] = share[rows[inside], cols[inside]]
         return np.clip(out / p.gain_ref, p.gain_floor, 1.0)
 
-    def view_gain(self, pts: F64, obstacles: F64, region: F64 | None = None) -> F64:
+    def view_gain(self, pts: F64, obstacles: F64) -> F64:
         """Cone weights (K,) in [gain_floor, 1] of exploration points (K, 2): the unseen floor
         [m^2] a look all round from each would see, over the most of any of them (at least
         `view_ref`). Along `view_bearings` bearings out to `max_range`, each ray stops at the first
@@ -422,12 +419,7 @@ class FloorCoverage:
         unseen cells behind it) over the doorway a corridor shows through, and cannot rate a
         Boticelli exploration point amid floor already seen (office, Boticelli explore, seed 4: 40
         cycles on the room's exploration points after the whole room was seen, the corridor's
-        point 1.0 among them).
-
-        With a `region` (M, 2) (the area to explore, `planning.explore_region`), floor outside it
-        counts nothing: beyond a plain wall the sonar has not found, the unseen floor outside the
-        building made every point at the wall's foot the best (office, focus explore: the robot went
-        from one such point to the next along the west and south walls, the door pulling a fifth)."""
+        point 1.0 among them)."""
         p, res = self.params, self.params.resolution
         pts = np.asarray(pts, np.float64).reshape(-1, 2)
         if not len(pts) or not self.seen.size:
@@ -436,8 +428,6 @@ class FloorCoverage:
         # one raster: 0 unseen floor, 1 seen, 2 what stops a view
         cell = self.seen.astype(np.uint8)
         cell[self.walls] = 2
-        if region is not None and len(region) >= 3:
-            cell[~self._inside(region)] = 1  # as if seen: passes, counts nothing
         r, c = self._cells(np.asarray(obstacles, np.float64).reshape(-1, 2))
         cell[r, c] = 2
         b = np.linspace(-math.pi, math.pi, p.view_bearings, endpoint=False)
@@ -455,16 +445,6 @@ class FloorCoverage:
         # relative to the best: each point's share of the most any of them would show (a door onto
         # a corridor over the room's last patches), and a speck weak even when only specks are left
         return np.clip(area.astype(np.float64) / max(float(area.max()), p.view_ref), p.gain_floor, 1.0)
-
-    def _inside(self, region: F64) -> NDArray[np.bool_]:
-        """The raster's cells whose centres lie inside the polygon `region` (M, 2)."""
-        key = (self.seen.shape, tuple(self.origin), np.asarray(region, np.float64).tobytes())
-        if self._region_key != key:
-            rows, cols = np.indices(self.seen.shape)
-            centres = self._centres(rows.ravel(), cols.ravel())
-            self._region_mask = inside_polygon(centres, np.asarray(region, np.float64)).reshape(self.seen.shape)
-            self._region_key = key
-        return self._region_mask
 
     def targets(
         self, pts: F64, start: tuple[float, float], clearance: float, weights: F64 | None = None

@@ -606,17 +606,16 @@ class Cycle:
         feats = tuple(f for u in updates.values() for f in u.features)
         attract = np.vstack([self.exploration, self.frontier_views])
         headings = np.concatenate([np.full(len(self.exploration), np.nan), self.frontier_headings])
-        region = np.array(self.cfg.planning.explore_region, dtype=np.float64).reshape(-1, 2)
         if self.control.state.mode == "explore":  # not auto's search for a way to the goal
             # every point pulls by the unseen floor a look from there would show (a speck behind a
             # box, or a Boticelli exploration point amid floor the camera has seen: little)
-            pts = np.vstack([self.exploration, self.frontier])
-            weights = self.coverage.view_gain(pts, self._gain_obstacles, region if len(region) >= 3 else None)
+            weights = self.coverage.view_gain(np.vstack([self.exploration, self.frontier]), self._gain_obstacles)
         else:
             # the search for a goal: a frontier point pulls by how much unseen floor lies round it.
             # The view gain here drew the focus robot into the office's doorway, 0.84-0.96 m from
             # the goal post at its 80-cycle budget, in two CI runs (session 23).
             weights = np.concatenate([np.ones(len(self.exploration)), self.coverage.gain(self.frontier)])
+        region = np.array(self.cfg.planning.explore_region, dtype=np.float64).reshape(-1, 2)
         if len(region) and len(attract):
             inside = inside_polygon(attract, region)
             attract, weights, headings = attract[inside], weights[inside], headings[inside]

@@ -213,17 +213,6 @@ def test_in_explore_a_point_pulls_by_the_unseen_floor_a_look_from_it_would_show(
     assert cov.view_gain(np.array([[2.6, 0.0]]), wall(3.2, -0.6, 0.6))[0] < 0.3  # a box in the doorway hides it
 
 
-def test_a_view_gain_counts_no_floor_outside_the_region_to_explore() -> None:
-    cov, _, _ = room_unseen_beyond_x3()  # unseen beyond x = 3: a door at y = 0, plain wall elsewhere
-    pts = np.array([[2.95, 0.0], [2.95, 4.0]])  # the door, and a wall's foot 4 m from it
-    assert np.allclose(cov.view_gain(pts, NONE), 1.0)  # both show 3 m of unseen floor
-    # the building ends at x = 3.1 but for a corridor at |y| < 1 (the region to explore)
-    region = np.array([[-3, -3], [3.1, -3], [3.1, -1], [6, -1], [6, 1], [3.1, 1], [3.1, 6], [-3, 6]], np.float64)
-    door, wall_foot = cov.view_gain(pts, NONE, region)
-    assert door == 1.0 and wall_foot < 0.3
-    assert np.array_equal(cov.view_gain(pts, NONE, region), [door, wall_foot])  # (cached mask: the same)
-
-
 def test_the_floor_band_of_a_level_and_of_a_tilted_camera() -> None:
     # level at 0.5 m, 45 deg vertical field (240 / 320 of 60 deg wide): floor from 0.5 / tan(22.5 deg)
     near, far = floor_band(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, 3.0)
