@@ -68,6 +68,7 @@ class CoverageParams:
     view_bearings: int = 72  # `view_gain`: the unseen floor a look all round would see, along this many bearings, ...
     view_ref: float = 1.5  # [m^2] ... over the most of any point, or at least this (~half a 1 m disc)
     waypoint_reach: float = 0.5  # [m] `targets` keeps its waypoint until the robot is this near it
+    waypoint_discount: float = 0.9  # per metre of the way to a point: how `targets` picks one (the planner's gamma)
     normal_radius: float = 0.8  # [m] `viewpoints`: the seen side of a frontier point, over this disc
     foot_views: int = 3  # `add_ends`: LOOKs whose floor evidence ended in a cell before it is a wall's foot ...
     foot_range_gap: float = 0.3  # [m] ... seen from ranges this far apart (as the Boticelli polygon's wall_range_gap)
@@ -83,6 +84,8 @@ class CoverageParams:
             raise ValueError("coverage: wall_looks and foot_views must be >= 1")
         if not (self.foot_range_gap >= 0 and self.foot_pass >= 0 and self.foot_spread >= 0):
             raise ValueError("coverage: foot_range_gap, foot_spread and foot_pass must be >= 0")
+        if not 0.0 < self.waypoint_discount <= 1.0:
+            raise ValueError("coverage: waypoint_discount must be in (0, 1]")
         if not (self.gain_radius > 0 and self.gain_ref > 0 and self.waypoint_reach > 0 and self.normal_radius > 0):
             raise ValueError("coverage: gain_radius, gain_ref, waypoint_reach and normal_radius must be > 0")
 
@@ -291,8 +294,7 @@ class FloorCoverage:
             q = pts[idx]
             ok &= d[idx] < occluding_range(cam, obstacles, np.arctan2(q[:, 1] - cam[1], q[:, 0] - cam[0]), p)
             seen[idx[ok]] = True
-            near_ok = idx[ok & (d[idx] <= near)]
-            looked.append((cam, near_ok[self._beyond_in_frame(cam, pts[near_ok], pose, intr)]))
+            looked.append((cam, idx[ok & (d[idx] <= near)]))
         new = int(np.count_nonzero(~self.seen[rr[seen], cc[seen]]))
         self.seen[rr[seen], cc[seen]] = True
         # a try at a cell is a view that went no further: the floor just beyond it on the same ray
@@ -302,6 +304,7 @@ class FloorCoverage:
         tried = [self._beyond_unseen(cam, rr[i], cc[i]) for cam, i in looked]
         if tried:
             cells = np.unique(np.concatenate(tried))
+            cells = cells[self._beyond_in_view(cells, views, cams)]
             flat = self.tries.reshape(-1)
             flat[cells] = np.minimum(flat[cells].astype(int) + 1, 255)
         return new
@@ -311,16 +314,25 @@ class FloorCoverage:
         v = xy - cam
         return xy + 1.5 * self.params.resolution * v / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)[:, None]
 
-    def _beyond_in_frame(self, cam: F64, xy: F64, pose: CameraPose, intr: Intrinsics) -> NDArray[np.bool_]:
-        """Which points (N, 2) have the floor just past them in the frame's image and range: only
-        there can a view that went no further be a try. Where the frame's floor band ends the view
-        stops for the camera's sake (the focus camera's ends 1.3 m out: every LOOK tried the
-        frontier it faced, and a focus robot gave the office up as explored at 0.57)."""
-        b = self._beyond(cam, xy)
-        uv, front = project(np.column_stack([b, np.zeros(len(b))]), pose, intr)
-        u, v = uv[:, 0], uv[:, 1]
-        ok = front & (u >= 0) & (u <= intr.width - 1) & (v >= 0) & (v <= intr.height - 1)
-        return np.asarray(ok & (np.hypot(b[:, 0] - cam[0], b[:, 1] - cam[1]) <= self.params.max_range))
+    def _beyond_in_view(
+        self, cells: NDArray[np.intp], views: Sequence[tuple[CameraPose, Intrinsics]], cams: F64
+    ) -> NDArray[np.bool_]:
+        """Which cells (flat indices) have the floor just past them on the ray from the LOOK's
+        centre in some frame's image and range: only there can a view that went no further be a
+        try. Where a LOOK's images end the view stops for the camera's sake (the focus camera's
+        floor ends 1.3 m ahead: every LOOK tried the frontier it faced, and a focus robot gave the
+        office up as explored at 0.57). Any frame of the LOOK: a scan's frames overlap, and the
+        frame that saw a cell near its top edge is seldom the one that shows the floor past it."""
+        rr, cc = np.unravel_index(cells, self.tries.shape)
+        b = self._beyond(cams.mean(axis=0), self._centres(rr, cc))
+        b3 = np.column_stack([b, np.zeros(len(b))])
+        out = np.zeros(len(b), bool)
+        for (pose, intr), cam in zip(views, cams, strict=True):
+            uv, front = project(b3, pose, intr)
+            u, v = uv[:, 0], uv[:, 1]
+            ok = front & (u >= 0) & (u <= intr.width - 1) & (v >= 0) & (v <= intr.height - 1)
+            out |= ok & (np.hypot(b[:, 0] - cam[0], b[:, 1] - cam[1]) <= self.params.max_range)
+        return out
 
     def _beyond_unseen(self, cam: F64, rr: NDArray[np.intp], cc: NDArray[np.intp]) -> NDArray[np.intp]:
         """Flat indices of the cells (rr, cc) whose next cell on the ray from `cam` is unseen."""
@@ -451,10 +463,11 @@ class FloorCoverage:
     ) -> tuple[F64, F64]:
         """Exploration points `pts` (K, 2) with weights for their cones, and a waypoint: a point
         in sight past the walls (the straight line to it keeps `clearance` from every wall) keeps
-        weight 1, the others `behind_weight`; for the nearest of those that a way round the walls
-        reaches, the farthest point of that way in sight is added with weight 1 (the planner knows
-        only the walls near the robot, and its cones pull straight through the others). Every
-        point stays: the sonar's walls are not exact enough to rule one out.
+        weight 1, the others `behind_weight`; for the one of those that a way round the walls
+        reaches worth the most (`_waypoint`), the farthest point of that way in sight is added
+        with weight 1 (the planner knows only the walls near the robot, and its cones pull
+        straight through the others). Every point stays: the sonar's walls are not exact enough
+        to rule one out.
 
         The waypoint stays the same until the robot is within `waypoint_reach` of it or loses
         sight of it: found afresh each cycle, a step toward it made another behind-wall point the
@@ -476,13 +489,18 @@ class FloorCoverage:
             return pts, weights
         near = kept is None or math.dist(kept, here) <= self.params.waypoint_reach
         keep = not near and bool(self._in_sight(free, here, np.asarray(kept).reshape(1, 2))[0])
-        self.waypoint = kept if keep else self._waypoint(pts, sight, here, free)
+        self.waypoint = kept if keep else self._waypoint(pts, sight, here, free, weights)
         if self.waypoint is not None:
             pts, weights = np.vstack([pts, self.waypoint[None, :]]), np.append(weights, 1.0)
         return pts, weights
 
-    def _waypoint(self, pts: F64, sight: NDArray[np.bool_], here: F64, free: NDArray[np.bool_]) -> F64 | None:
-        """The farthest point in sight on the way round the walls to the nearest point out of sight."""
+    def _waypoint(
+        self, pts: F64, sight: NDArray[np.bool_], here: F64, free: NDArray[np.bool_], weights: F64
+    ) -> F64 | None:
+        """The farthest point in sight on the way round the walls to the point out of sight worth
+        the most: its weight discounted by `waypoint_discount` per metre of the way. The nearest
+        was a speck behind a box while the door to an unseen corridor pulled 4 times as much
+        (office, focus explore: the door's points behind the checkered box for 60 cycles)."""
         geo = self._geodesic((float(here[0]), float(here[1])), free)
         rows, cols, inside = self._index(pts)
         g = np.full(len(pts), np.inf)
@@ -490,7 +508,7 @@ class FloorCoverage:
         others = np.flatnonzero(np.isfinite(g) & ~sight)
         if not len(others):
             return None
-        k = others[int(np.argmin(g[others]))]
+        k = others[int(np.argmax(weights[others] * self.params.waypoint_discount ** g[others]))]
         way = self._descend(geo, int(rows[k]), int(cols[k]))
         xy = self._centres(way[:, 0], way[:, 1])
         ok = np.flatnonzero(self._in_sight(free, here, xy))

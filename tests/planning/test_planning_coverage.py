@@ -133,6 +133,19 @@ def test_where_the_frame_ends_the_floor_its_view_stops_at_is_no_try() -> None:
     assert not seen_at(boxed, 1.05, 0.0) and boxed.tried(np.array([[0.95, 0.0]]))[0] == 1  # a box 1 m out: a try
 
 
+def test_the_waypoint_leads_to_the_point_out_of_sight_worth_the_most_on_the_way() -> None:
+    # two doors in a wall 2 m east: the north one is 0.2 m nearer, the floor beyond the south one
+    # pulls four times as much (a corridor, against a speck behind a box)
+    cov = FloorCoverage(CoverageParams(max_range=3.0, wall_looks=1))
+    cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)
+    cov.add_walls(np.vstack([wall(2.0, -20.0, -3.0), wall(2.0, -2.0, 2.0), wall(2.0, 3.0, 20.0)]), NONE)
+    rim = cov.frontier(NONE, clearance=0.26)
+    assert cov.targets(rim, (0.0, 0.1), 0.2)[0][-1][1] > 1.5  # as much beyond each: the nearer door
+    cov.waypoint = None
+    pts, w = cov.targets(rim, (0.0, 0.1), 0.2, np.where(rim[:, 1] < 0.0, 1.0, 0.25))
+    assert pts[-1][1] < -1.5 and w[-1] == 1.0  # the south door's
+
+
 def test_the_waypoint_stays_until_the_robot_is_at_it_or_loses_sight_of_it() -> None:
     # two doors as far from the robot: found afresh each cycle, a step toward one door's waypoint
     # can make the other door nearer, and the robot went to and fro between two poses
