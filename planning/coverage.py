@@ -68,7 +68,6 @@ class CoverageParams:
     view_bearings: int = 72  # `view_gain`: the unseen floor a look all round would see, along this many bearings, ...
     view_ref: float = 1.5  # [m^2] ... over the most of any point, or at least this (~half a 1 m disc)
     waypoint_reach: float = 0.5  # [m] `targets` keeps its waypoint until the robot is this near it
-    waypoint_discount: float = 0.9  # per metre of the way to a point: how `targets` picks one (the planner's gamma)
     normal_radius: float = 0.8  # [m] `viewpoints`: the seen side of a frontier point, over this disc
     foot_views: int = 3  # `add_ends`: LOOKs whose floor evidence ended in a cell before it is a wall's foot ...
     foot_range_gap: float = 0.3  # [m] ... seen from ranges this far apart (as the Boticelli polygon's wall_range_gap)
@@ -84,8 +83,6 @@ class CoverageParams:
             raise ValueError("coverage: wall_looks and foot_views must be >= 1")
         if not (self.foot_range_gap >= 0 and self.foot_pass >= 0 and self.foot_spread >= 0):
             raise ValueError("coverage: foot_range_gap, foot_spread and foot_pass must be >= 0")
-        if not 0.0 < self.waypoint_discount <= 1.0:
-            raise ValueError("coverage: waypoint_discount must be in (0, 1]")
         if not (self.gain_radius > 0 and self.gain_ref > 0 and self.waypoint_reach > 0 and self.normal_radius > 0):
             raise ValueError("coverage: gain_radius, gain_ref, waypoint_reach and normal_radius must be > 0")
 
@@ -304,7 +301,8 @@ class FloorCoverage:
         tried = [self._beyond_unseen(cam, rr[i], cc[i]) for cam, i in looked]
         if tried:
             cells = np.unique(np.concatenate(tried))
-            cells = cells[self._beyond_in_view(cells, views, cams)]
+            if len(views) == 1:
+                cells = cells[self._beyond_in_view(cells, views[0], cams[0])]
             flat = self.tries.reshape(-1)
             flat[cells] = np.minimum(flat[cells].astype(int) + 1, 255)
         return new
@@ -315,24 +313,24 @@ class FloorCoverage:
         return xy + 1.5 * self.params.resolution * v / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)[:, None]
 
     def _beyond_in_view(
-        self, cells: NDArray[np.intp], views: Sequence[tuple[CameraPose, Intrinsics]], cams: F64
+        self, cells: NDArray[np.intp], view: tuple[CameraPose, Intrinsics], cam: F64
     ) -> NDArray[np.bool_]:
-        """Which cells (flat indices) have the floor just past them on the ray from the LOOK's
-        centre in some frame's image and range: only there can a view that went no further be a
-        try. Where a LOOK's images end the view stops for the camera's sake (the focus camera's
-        floor ends 1.3 m ahead: every LOOK tried the frontier it faced, and a focus robot gave the
-        office up as explored at 0.57). Any frame of the LOOK: a scan's frames overlap, and the
-        frame that saw a cell near its top edge is seldom the one that shows the floor past it."""
+        """Which cells (flat indices) of a one-frame LOOK have the floor just past them in the
+        frame's image and range: only there can a view that went no further be a try. Where the
+        image ends the view stops for the camera's sake (the focus camera's floor ends 1.3 m
+        ahead: every LOOK tried the frontier it faced, and a focus robot gave the office up as
+        explored at 0.57).
+
+        Not for a PTU scan (its frames look all round; the floor past one frame's edge is in the
+        next): applied to scans (by any frame's image), office Boticelli explore gave 2/4 at 0.80
+        within 80 cycles on seeds 0-3 and one collision, against 3/4 without; not shown to be the
+        cause, nor to help there."""
         rr, cc = np.unravel_index(cells, self.tries.shape)
-        b = self._beyond(cams.mean(axis=0), self._centres(rr, cc))
-        b3 = np.column_stack([b, np.zeros(len(b))])
-        out = np.zeros(len(b), bool)
-        for (pose, intr), cam in zip(views, cams, strict=True):
-            uv, front = project(b3, pose, intr)
-            u, v = uv[:, 0], uv[:, 1]
-            ok = front & (u >= 0) & (u <= intr.width - 1) & (v >= 0) & (v <= intr.height - 1)
-            out |= ok & (np.hypot(b[:, 0] - cam[0], b[:, 1] - cam[1]) <= self.params.max_range)
-        return out
+        b = self._beyond(cam, self._centres(rr, cc))
+        uv, front = project(np.column_stack([b, np.zeros(len(b))]), *view)
+        u, v, intr = uv[:, 0], uv[:, 1], view[1]
+        ok = front & (u >= 0) & (u <= intr.width - 1) & (v >= 0) & (v <= intr.height - 1)
+        return np.asarray(ok & (np.hypot(b[:, 0] - cam[0], b[:, 1] - cam[1]) <= self.params.max_range))
 
     def _beyond_unseen(self, cam: F64, rr: NDArray[np.intp], cc: NDArray[np.intp]) -> NDArray[np.intp]:
         """Flat indices of the cells (rr, cc) whose next cell on the ray from `cam` is unseen."""
@@ -463,11 +461,10 @@ class FloorCoverage:
     ) -> tuple[F64, F64]:
         """Exploration points `pts` (K, 2) with weights for their cones, and a waypoint: a point
         in sight past the walls (the straight line to it keeps `clearance` from every wall) keeps
-        weight 1, the others `behind_weight`; for the one of those that a way round the walls
-        reaches worth the most (`_waypoint`), the farthest point of that way in sight is added
-        with weight 1 (the planner knows only the walls near the robot, and its cones pull
-        straight through the others). Every point stays: the sonar's walls are not exact enough
-        to rule one out.
+        weight 1, the others `behind_weight`; for the nearest of those that a way round the walls
+        reaches, the farthest point of that way in sight is added with weight 1 (the planner knows
+        only the walls near the robot, and its cones pull straight through the others). Every
+        point stays: the sonar's walls are not exact enough to rule one out.
 
         The waypoint stays the same until the robot is within `waypoint_reach` of it or loses
         sight of it: found afresh each cycle, a step toward it made another behind-wall point the
@@ -489,18 +486,13 @@ class FloorCoverage:
             return pts, weights
         near = kept is None or math.dist(kept, here) <= self.params.waypoint_reach
         keep = not near and bool(self._in_sight(free, here, np.asarray(kept).reshape(1, 2))[0])
-        self.waypoint = kept if keep else self._waypoint(pts, sight, here, free, weights)
+        self.waypoint = kept if keep else self._waypoint(pts, sight, here, free)
         if self.waypoint is not None:
             pts, weights = np.vstack([pts, self.waypoint[None, :]]), np.append(weights, 1.0)
         return pts, weights
 
-    def _waypoint(
-        self, pts: F64, sight: NDArray[np.bool_], here: F64, free: NDArray[np.bool_], weights: F64
-    ) -> F64 | None:
-        """The farthest point in sight on the way round the walls to the point out of sight worth
-        the most: its weight discounted by `waypoint_discount` per metre of the way. The nearest
-        was a speck behind a box while the door to an unseen corridor pulled 4 times as much
-        (office, focus explore: the door's points behind the checkered box for 60 cycles)."""
+    def _waypoint(self, pts: F64, sight: NDArray[np.bool_], here: F64, free: NDArray[np.bool_]) -> F64 | None:
+        """The farthest point in sight on the way round the walls to the nearest point out of sight."""
         geo = self._geodesic((float(here[0]), float(here[1])), free)
         rows, cols, inside = self._index(pts)
         g = np.full(len(pts), np.inf)
@@ -508,7 +500,7 @@ class FloorCoverage:
         others = np.flatnonzero(np.isfinite(g) & ~sight)
         if not len(others):
             return None
-        k = others[int(np.argmax(weights[others] * self.params.waypoint_discount ** g[others]))]
+        k = others[int(np.argmin(g[others]))]
         way = self._descend(geo, int(rows[k]), int(cols[k]))
         xy = self._centres(way[:, 0], way[:, 1])
         ok = np.flatnonzero(self._in_sight(free, here, xy))

@@ -133,33 +133,6 @@ def test_where_the_frame_ends_the_floor_its_view_stops_at_is_no_try() -> None:
     assert not seen_at(boxed, 1.05, 0.0) and boxed.tried(np.array([[0.95, 0.0]]))[0] == 1  # a box 1 m out: a try
 
 
-def test_in_a_scan_the_floor_past_a_frame_s_edge_shown_by_another_frame_counts() -> None:
-    # a frame tilted down sees the floor 0.25-1.67 m ahead, the level frame of the same scan from
-    # 1.16 m: past the low frame's top edge the level one shows the floor, or a box hiding it
-    low = camera_pose(0.0, 0.0, 0.0, CameraMount(0.0, 0.0, 0.5, tilt0=math.radians(-40)))
-    level = camera_pose(0.0, 0.0, 0.0, MOUNT)
-    _, far_low = floor_band(low, INTR, 3.0)
-    edge = np.array([[far_low - 0.05, 0.0]])
-    box = wall(far_low + 0.05, -0.3, 0.3)
-    for frames, obstacles, tries in (([low], NONE, 0), ([low, level], NONE, 0), ([low, level], box, 1)):
-        cov = FloorCoverage(CoverageParams(max_range=3.0))
-        cov.add_look([(pose, INTR) for pose in frames], obstacles, near=2.0)
-        assert seen_at(cov, edge[0, 0], 0.0) and cov.tried(edge)[0] == tries, (len(frames), len(obstacles))
-
-
-def test_the_waypoint_leads_to_the_point_out_of_sight_worth_the_most_on_the_way() -> None:
-    # two doors in a wall 2 m east: the north one is 0.2 m nearer, the floor beyond the south one
-    # pulls four times as much (a corridor, against a speck behind a box)
-    cov = FloorCoverage(CoverageParams(max_range=3.0, wall_looks=1))
-    cov.add_view(camera_pose(0.0, 0.0, 0.0, MOUNT), INTR, NONE)
-    cov.add_walls(np.vstack([wall(2.0, -20.0, -3.0), wall(2.0, -2.0, 2.0), wall(2.0, 3.0, 20.0)]), NONE)
-    rim = cov.frontier(NONE, clearance=0.26)
-    assert cov.targets(rim, (0.0, 0.1), 0.2)[0][-1][1] > 1.5  # as much beyond each: the nearer door
-    cov.waypoint = None
-    pts, w = cov.targets(rim, (0.0, 0.1), 0.2, np.where(rim[:, 1] < 0.0, 1.0, 0.25))
-    assert pts[-1][1] < -1.5 and w[-1] == 1.0  # the south door's
-
-
 def test_the_waypoint_stays_until_the_robot_is_at_it_or_loses_sight_of_it() -> None:
     # two doors as far from the robot: found afresh each cycle, a step toward one door's waypoint
     # can make the other door nearer, and the robot went to and fro between two poses
