@@ -285,9 +285,7 @@ class FloorCoverage:
         for (pose, intr), cam in zip(views, cams, strict=True):
             d = np.hypot(pts[:, 0] - cam[0], pts[:, 1] - cam[1])
             idx = np.flatnonzero(d <= p.max_range)
-            uv, front = project(pts3[idx], pose, intr)
-            u, v = uv[:, 0], uv[:, 1]
-            ok = front & (u >= 0) & (u <= intr.width - 1) & (v >= 0) & (v <= intr.height - 1)
+            ok = _in_frame(pts3[idx], pose, intr)
             q = pts[idx]
             ok &= d[idx] < occluding_range(cam, obstacles, np.arctan2(q[:, 1] - cam[1], q[:, 0] - cam[0]), p)
             seen[idx[ok]] = True
@@ -327,9 +325,7 @@ class FloorCoverage:
         cause, nor to help there."""
         rr, cc = np.unravel_index(cells, self.tries.shape)
         b = self._beyond(cam, self._centres(rr, cc))
-        uv, front = project(np.column_stack([b, np.zeros(len(b))]), *view)
-        u, v, intr = uv[:, 0], uv[:, 1], view[1]
-        ok = front & (u >= 0) & (u <= intr.width - 1) & (v >= 0) & (v <= intr.height - 1)
+        ok = _in_frame(np.column_stack([b, np.zeros(len(b))]), *view)
         return np.asarray(ok & (np.hypot(b[:, 0] - cam[0], b[:, 1] - cam[1]) <= self.params.max_range))
 
     def _beyond_unseen(self, cam: F64, rr: NDArray[np.intp], cc: NDArray[np.intp]) -> NDArray[np.intp]:
@@ -596,6 +592,13 @@ def _end_limit(origin: F64, ends: F64, p: CoverageParams) -> Callable[[F64], NDA
         return np.asarray(np.hypot(v[:, 0], v[:, 1]) < occluding_range(o, ends, np.arctan2(v[:, 1], v[:, 0]), p))
 
     return inside
+
+
+def _in_frame(pts: F64, pose: CameraPose, intr: Intrinsics) -> NDArray[np.bool_]:
+    """Which points (N, 3) project in front of the camera and inside its image."""
+    uv, front = project(pts, pose, intr)
+    u, v = uv[:, 0], uv[:, 1]
+    return np.asarray(front & (u >= 0) & (u <= intr.width - 1) & (v >= 0) & (v <= intr.height - 1))
 
 
 def occluding_range(cam: F64, obstacles: F64, bearings: F64, p: CoverageParams) -> F64:
