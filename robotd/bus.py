@@ -186,8 +186,12 @@ class Bus:
             return
         self.publisher(suffix).put(payload)
 
-    def put_json(self, suffix: str, obj: Any) -> None:
-        self.put(suffix, dumps(obj))
+    def put_json(self, suffix: str, obj: Any, kept: bool = False) -> None:
+        """Publish `obj`; `kept`: also the snapshot a `serve(suffix)` queryable answers with."""
+        data = dumps(obj)
+        if kept:
+            self.set_snapshot(suffix, data)
+        self.put(suffix, data)
 
     def put_heavy(self, suffix: str, produce: Callable[[], bytes | None]) -> None:
         """Encode and publish off the loop thread; an older unsent payload for `suffix` is dropped."""

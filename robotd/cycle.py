@@ -660,7 +660,7 @@ class Cycle:
                 snap = self.sonar_grid.snapshot()  # copies: the next THINK may update the grid meanwhile
                 self.bus.put_heavy("map/sonar", lambda: payloads.grid_payload(self.sonar_grid.occupancy(snap)))
         if plan is not None:
-            self.bus.put_json("plan", plan_payload(plan, self.goal))
+            self.bus.put_json("plan", plan_payload(plan, self.goal), kept=True)
 
     def _publish_update(self, name: str, u: MapUpdate) -> None:
         if u.grid is not None:
@@ -673,9 +673,9 @@ class Cycle:
 
             self.bus.put_heavy(f"map/grid/{name}", encode_grid)
         if u.features:
-            self.bus.put_json(f"map/features/{name}", payloads.features(u.features))
+            self.bus.put_json(f"map/features/{name}", payloads.features(u.features), kept=True)
         if u.navpoly is not None:
-            self.bus.put_json(f"map/navpoly/{name}", payloads.navpoly(u.navpoly))
+            self.bus.put_json(f"map/navpoly/{name}", payloads.navpoly(u.navpoly), kept=True)
         if u.depth_points:
             pts = [[round(p.x, 3), round(p.y, 3), round(p.z, 3), round(p.evidence, 3)] for p in u.depth_points]
             body = {"schema": 1, "frame": "odom", "points": pts}

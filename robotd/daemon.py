@@ -339,6 +339,10 @@ class Daemon:
             self.bus.serve("status", dumps(self.status()))
             self.bus.serve("map/grid")  # snapshot set by the cycle when it encodes a grid
             self.bus.serve("map/path", self.trail.payload())
+            # the latest of each, so a client that just subscribed (`robotd map save`) need not
+            # wait for the next publish, nor miss one that went out before its subscription did
+            for key in ("plan", *(f"map/{kind}/{m}" for m in cfg.mapping.methods for kind in ("features", "navpoly"))):
+                self.bus.serve(key)
             self.control = self._make_control(self.devices.base)
             self.cycle = Cycle(cfg, self.clock, self.devices, self.control, self.bus, make_methods(cfg),
                                make_planner(cfg), self.event)  # fmt: skip

@@ -350,6 +350,11 @@ def test_every_key_decodes_from_the_docs(mapping_robot: tuple[Proc, Client], tmp
     assert cfg["robot"]["name"] == "zt" and cfg["mapping"]["methods"] == ["edges", "focus"]
     ver = json.loads(c.get("version")[0][1])
     assert ver == {"schema": 1, "version": q["version"]}
+    # the latest features and plan answer a query: a client that subscribes late still gets them
+    (key, data), *_ = c.get("map/features/edges")
+    assert key == "robotd/zt/map/features/edges" and json.loads(data)["features"]
+    (key, data), *_ = c.get("plan")
+    assert key == "robotd/zt/plan" and json.loads(data)["goal"] == goal
 
     # --- robotd map save from outside
     out = tmp_path / "map"
