@@ -59,6 +59,47 @@ def corridor_echoes(sonar: Sequence[float | None], poses: Sequence[tuple[float, 
     return out
 
 
+def arc_contact(ex: float, ey: float, v: float, omega: float, half: float) -> float:
+    """Path length [m] the robot's centre drives at (v, omega) until it comes within `half` of the
+    point (ex, ey) [m, robot frame]; inf if it passes clear within half a turn. 0 when the point is
+    within `half` already and the path closes in on it."""
+    if v == 0.0:
+        return math.inf
+    if v < 0.0:  # reversing: mirror front and back (the turn centre stays where it is)
+        ex = -ex
+    r = abs(v) / omega if abs(omega) > 1e-9 else math.inf
+    if math.isinf(r) or abs(r) > 1e3:  # straight
+        if abs(ey) > half or ex + half <= 0.0:
+            return math.inf
+        return max(0.0, ex - math.sqrt(half * half - ey * ey))
+    if r < 0.0:  # a right turn: mirror left and right
+        ey, r = -ey, -r
+    d = math.hypot(ex, ey - r)  # from the turn centre (0, r)
+    if abs(d - r) > half:
+        return math.inf
+    phi = math.atan2(ex, r - ey) % math.tau  # where the point lies round the turn from the robot
+    if ex * ex + ey * ey <= half * half:
+        return 0.0 if 0.0 < phi < math.pi else math.inf  # already this near: only closing in counts
+    if d < 1e-9:
+        return math.inf
+    cos_gap = (r * r + d * d - half * half) / (2.0 * r * d)
+    theta = phi - math.acos(max(-1.0, min(1.0, cos_gap)))  # the turn at first contact
+    return r * theta if 0.0 <= theta <= math.pi else math.inf
+
+
+def arc_free(sonar: Sequence[float | None], poses: Sequence[tuple[float, float, float]], half: float, v: float,
+             omega: float) -> float:  # fmt: skip
+    """Path length [m] the robot can drive at (v, omega) before it comes within `half` of an echo
+    heard by any disc (a turn can take the robot into what a side disc hears)."""
+    free = math.inf
+    for i, r in enumerate(sonar):
+        if r is None or i >= len(poses) or r <= 0:
+            continue
+        sx, sy, a = poses[i]
+        free = min(free, arc_contact(sx + r * math.cos(a), sy + r * math.sin(a), v, omega, half))
+    return free
+
+
 def braking_speed(room: float, decel: float, coast: float = 0.0) -> float:
     """The highest speed [m/s] that still stops within `room` [m]: after coasting `coast` [s] at that
     speed (the base's watchdog, when the link dies now) and braking at `decel` [m/s^2]:
@@ -233,16 +274,33 @@ class ControlLoop:
         if self.decel and v != 0.0:
             # Not only a veto at stop_distance: from speed the robot needs room to brake before it.
             room = free - self.stop_distance
+            lag = abs(st.v) * SONAR_LATENCY  # the speed the base has now (a standing robot may creep on)
+            coast = self.base.coast_time if self.coast_guard else 0.0
             if math.isfinite(room):
-                # the latency term uses the speed the base has now (a standing robot may creep on)
-                coast = self.base.coast_time if self.coast_guard else 0.0
-                v_room = braking_speed(room - abs(st.v) * SONAR_LATENCY, self.decel, coast)
+                v_room = braking_speed(room - lag, self.decel, coast)
                 v = math.copysign(min(abs(v), max(v_room, CREEP_MIN)), v)
+            if coast and w != 0.0:
+                v, w = self._coast_arc(st, v, w, lag, coast)
+                veto = veto or ("sonar" if v == 0.0 else "")
         if veto != s.veto:
             if veto:
                 self._on_event("veto", {"reason": veto})
             s.veto = veto
         return v, w
+
+    def _coast_arc(self, st: BaseState, v: float, w: float, lag: float, coast: float) -> tuple[float, float]:
+        """If the link dies now the base coasts on along the arc it was given, not straight ahead:
+        it must stop short of what lies on that arc (an echo a side disc hears). Slower, it keeps
+        the arc's curvature (omega scaled with v), so the path it drives is the one checked."""
+        path = arc_free(st.sonar, self._sonar_poses(), self.radius + CORRIDOR_MARGIN, v, w)
+        if not math.isfinite(path):
+            return v, w
+        if path <= 0.0:  # within reach of it and closing in: no further along this arc
+            return 0.0, w
+        slow = max(braking_speed(path - lag, self.decel or 0.0, coast), CREEP_MIN)
+        if slow >= abs(v):
+            return v, w
+        return math.copysign(slow, v), w * slow / abs(v)
 
     def _check_blocked(self, now: float, want_v: float, v: float) -> None:
         s = self.state

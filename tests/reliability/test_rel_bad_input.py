@@ -171,7 +171,9 @@ async def test_malformed_and_out_of_range_commands_are_refused_without_effect(
         await r.until(lambda: r.of("command_clamped"), 3, "clamp event")
         await r.until(lambda: r.ctl.state.commanded != (0.0, 0.0), 2, "moving")
         cfg = r.daemon.cfg
-        assert r.ctl.state.commanded == (cfg.base.max_v, -cfg.base.max_omega)
+        assert r.ctl.state.vel == (cfg.base.max_v, -cfg.base.max_omega)
+        v, w = r.ctl.state.commanded  # the safety limits may take it lower still (a turn near a wall)
+        assert 0.0 < v <= cfg.base.max_v and -cfg.base.max_omega <= w < 0.0
         r.send("stop", {})
         await r.until(lambda: r.mode == "idle" and r.body.v == 0.0, 5, "stopped")
         # access control: commands without an allowed source are refused

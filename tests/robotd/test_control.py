@@ -8,7 +8,7 @@ from typing import Any
 from drivers.base import BaseDriver, BaseState
 from drivers.clock import FakeClock
 from drivers.link import LinkState
-from robotd.control import ControlLoop
+from robotd.control import ControlLoop, arc_contact
 from robotd.motion import Move
 
 
@@ -272,3 +272,51 @@ def test_the_coast_guard_creeps_on_to_the_stop_distance_and_the_move_ends_blocke
     tick(base, clock, 12, sonar=(0.29, 5.0), v=0.0)
     assert base.drives[-1][0] == 0.0
     assert ("move_blocked", {"reason": "sonar", "target": (2.0, 0.0)}) in events
+
+
+class SideDiscBase(CoastingBase):
+    """A coasting base with a third disc facing 45 deg left of the heading (a Pioneer's ring has two)."""
+
+    @property
+    def sonar_poses(self) -> list[tuple[float, float, float]]:
+        return [*super().sonar_poses, (0.1, 0.1, math.pi / 4)]
+
+
+def test_the_coast_guard_follows_the_arc_the_base_would_coast_on() -> None:
+    # Soak (CI, stop 30): the base coasting on an arc for its 2 s watchdog while the link was down
+    # ran into the pillar that only a side disc heard; the guard looked straight ahead only.
+    base, clock = SideDiscBase(), FakeClock()
+    ctl = braking(base, clock)
+    echo = (5.0, 5.0, 0.5)  # 0.5 m out on the 45 deg disc: 0.45 m left of the centre line
+    for omega, limited in ((0.4, True), (-0.4, False), (0.0, False)):
+        ctl.set_velocity(0.25, omega)
+        tick(base, clock, sonar=echo, v=0.0)
+        v, w = base.drives[-1]
+        if not limited:  # turning away or straight on: nothing on the way, full speed
+            assert (v, w) == (0.25, omega)
+            continue
+        # turning left into it: slower on the same arc (omega scaled with v), so that coasting 2 s
+        # on it, then braking at 0.3 m/s^2, stops short of the echo
+        assert 0.0 < v < 0.25 and abs(w / v - omega / 0.25) < 1e-9, (v, w)
+        path = arc_contact(0.1 + 0.5 * math.sqrt(0.5), 0.1 + 0.5 * math.sqrt(0.5), v, w, ctl.radius + 0.05)
+        assert v * 2.0 + v * v / 0.6 <= path + 1e-9, (v, path)
+    # without the guard only the straight corridor counts, and nothing is in it
+    base = SideDiscBase()
+    free = braking(base, clock, coast_guard=False)
+    free.set_velocity(0.25, 0.4)
+    tick(base, clock, sonar=echo, v=0.0)
+    assert base.drives[-1][0] == 0.25
+
+
+def test_arc_contact_is_where_the_body_first_comes_within_reach() -> None:
+    half, r = 0.31, 0.25 / 0.4  # a left turn of radius 0.625 m
+    assert arc_contact(1.0, 0.0, 0.3, 0.0, half) == 1.0 - half  # straight on: the body's front edge
+    assert math.isinf(arc_contact(1.0, 0.4, 0.3, 0.0, half))  # beside the straight corridor
+    assert arc_contact(-1.0, 0.0, -0.3, 0.0, half) == 1.0 - half  # reversing
+    # a quarter turn round: the centre drives the arc less the chord its reach spans
+    quarter = arc_contact(r, r, 0.25, 0.4, half)
+    assert abs(quarter - r * (math.pi / 2 - 2 * math.asin(half / (2 * r)))) < 1e-9
+    assert math.isinf(arc_contact(r, -r, 0.25, 0.4, half))  # on the right of a left turn
+    assert arc_contact(r, -r, 0.25, -0.4, half) == quarter  # ... which a right turn reaches
+    assert math.isinf(arc_contact(0.0, 0.3, 0.25, 0.4, half))  # within reach beside it, turning clear
+    assert arc_contact(0.2, 0.2, 0.25, 0.4, half) == 0.0  # within reach and closing in
