@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import asyncio
+import math
 import threading
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
+from drivers.base import BaseDriver, BaseState
 from drivers.clock import FakeClock
+from drivers.link import LinkState
 from mapping.types import HeadPose, Look, MapUpdate
 from robotd.config import load_config
+from robotd.control import ControlLoop
 from robotd.cycle import Cycle
 
 
@@ -73,3 +77,76 @@ def test_a_failing_prepare_is_reported_and_the_look_goes_on() -> None:
     m = Scanning(fail=True)
     look, events = run_look(m)
     assert len(look.views) == 6 and "prepare_failed" in events and not m.busy.locked()
+
+
+class TurningBase(BaseDriver):
+    """A base that turns at the rate the control loop commands, reporting every 0.1 s."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.heading = 0.3
+        self.omega = 0.0
+        self.turned = 0.0  # [rad] in all
+
+    async def run(self) -> None:  # pragma: no cover - not used
+        pass
+
+    def drive(self, v: float, omega: float) -> None:
+        self.omega = omega
+
+    def stop(self) -> None:
+        self.omega = 0.0
+
+    def enable_motors(self, on: bool) -> None:
+        pass
+
+    async def close(self) -> None:  # pragma: no cover
+        pass
+
+    def report(self, t: float) -> None:
+        self.heading += self.omega * 0.1
+        self.turned += abs(self.omega) * 0.1
+        self._publish(BaseState(t, 1.0, 2.0, self.heading, 0.0, self.omega, 12.5, True, False))
+
+
+def look_round(mode: str, offsets: str, stop_after: float | None = None) -> tuple[Look, TurningBase, ControlLoop]:
+    """One LOOK through the real control loop on a fake clock; `stop_after` [s]: a stop then."""
+    base, clock = TurningBase(), FakeClock()
+    ctl = ControlLoop(base, clock, cmd_timeout=0.6, stop_distance=0.3, max_v=0.4, max_omega=0.9)
+    base._set_link_state(LinkState.READY)
+    ctl.set_mode(mode)  # type: ignore[arg-type]
+    devices = SimpleNamespace(ptu=None, camera=Camera(), base=base)
+    cfg = load_config(None, [f"planning.look_around_deg={offsets}"])
+    c = Cycle(cfg, clock, devices, ctl, None, [], None, lambda kind, *a: None)  # type: ignore[arg-type]
+
+    async def run() -> Look:
+        base.report(0.0)
+        task = asyncio.ensure_future(c.look())
+        while not task.done():
+            await clock.advance(0.1)
+            base.report(clock.now())
+            if stop_after is not None and clock.now() >= stop_after and ctl.state.mode == "explore":
+                ctl.stop("operator")
+            await asyncio.sleep(0)
+        return task.result()
+
+    return asyncio.run(run()), base, ctl
+
+
+def test_in_explore_a_camera_with_no_head_looks_round_by_turning_the_base() -> None:
+    look, base, ctl = look_round("explore", "[0, 50, -50]")
+    headings = [math.degrees(v.pose.heading - 0.3) for v in look.views]
+    assert len(headings) == 3 and abs(headings[0]) < 1e-9
+    assert abs(headings[1] - 50) < 4 and abs(headings[2] + 50) < 4, headings  # each frame from where it was taken
+    assert ctl.state.mode == "explore" and ctl.state.move is None
+    # not in auto (the way to a goal), nor without the setting: one frame where it stands
+    for mode, offsets in (("auto", "[0, 50, -50]"), ("explore", "[]")):
+        look, base, _ = look_round(mode, offsets)
+        assert len(look.views) == 1 and base.turned == 0.0
+
+
+def test_a_stop_during_a_look_round_ends_its_turns_and_stays_a_stop() -> None:
+    look, base, ctl = look_round("explore", "[0, 90, -90]", stop_after=1.0)
+    assert len(look.views) == 1  # the frame before the turn; no frames of a turn cut short
+    assert ctl.state.mode == "idle" and ctl.state.move is None
+    assert base.turned < math.radians(60)  # the turn the stop cut short, no more
