@@ -109,8 +109,10 @@ class CycleRecord:
     look: Look
     updates: dict[str, MapUpdate]
     plan: Plan | None
-    truth: tuple[float, float, float] | None  # true robot pose (simulation only)
+    truth: tuple[float, float, float] | None  # true robot pose after the cycle (simulation only)
     timings: dict[str, float] = field(default_factory=dict)
+    # the true robot pose at each view's frame (simulation only; a look round turns between them)
+    view_truths: tuple[tuple[float, float, float] | None, ...] = ()
 
 
 class Cycle:
@@ -146,6 +148,7 @@ class Cycle:
         self.route: list[Pose2D] | None = None  # eval: visit these (odometry frame) in order
         self.route_done = asyncio.Event()
         self.on_record: Callable[[CycleRecord], None] | None = None
+        self._view_truths: list[tuple[float, float, float] | None] = []  # of the LOOK's views so far
         self.obstacles = np.zeros((0, 2))
         self.exploration = np.zeros((0, 2))
         self.polygons: deque[np.ndarray] = deque(maxlen=POLYGONS_KEPT)  # navigation polygons so far (odometry)
@@ -198,6 +201,7 @@ class Cycle:
     async def look(self) -> Look:
         pose = self.odom_pose()
         views: list[View] = []
+        self._view_truths = []
         ptu = self.devices.ptu
         reqs = self.head_requests()
         # methods that integrate a scan's views while the head moves on (Boticelli: each pair's depth,
@@ -273,6 +277,7 @@ class Cycle:
         return float(ptu.state.pan), float(ptu.state.tilt)
 
     def _view(self, frame: Any, pan: float, tilt: float) -> View:
+        self._view_truths.append(self._truth())
         intr = self.intrinsics
         h, w = frame.image.shape[:2]
         if (w, h) != (intr.width, intr.height):
@@ -798,7 +803,7 @@ class Cycle:
         self.publish(updates, plan, timings)
         rec = None
         if look is not None:
-            rec = CycleRecord(look, updates, plan, self._truth(), timings)
+            rec = CycleRecord(look, updates, plan, self._truth(), timings, tuple(self._view_truths))
             if self.on_record is not None:
                 self.on_record(rec)
         if move is None and self.route is None:

@@ -84,7 +84,7 @@ class TurningBase(BaseDriver):
 
     def __init__(self) -> None:
         super().__init__()
-        self.heading = 0.3
+        self.x, self.y, self.heading = 1.0, 2.0, 0.3  # (also the true pose: a simulator's body)
         self.omega = 0.0
         self.turned = 0.0  # [rad] in all
 
@@ -109,13 +109,15 @@ class TurningBase(BaseDriver):
         self._publish(BaseState(t, 1.0, 2.0, self.heading, 0.0, self.omega, 12.5, True, False))
 
 
-def look_round(mode: str, offsets: str, stop_after: float | None = None) -> tuple[Look, TurningBase, ControlLoop]:
+def look_round(
+    mode: str, offsets: str, stop_after: float | None = None
+) -> tuple[Look, TurningBase, ControlLoop, Cycle]:
     """One LOOK through the real control loop on a fake clock; `stop_after` [s]: a stop then."""
     base, clock = TurningBase(), FakeClock()
     ctl = ControlLoop(base, clock, cmd_timeout=0.6, stop_distance=0.3, max_v=0.4, max_omega=0.9)
     base._set_link_state(LinkState.READY)
     ctl.set_mode(mode)  # type: ignore[arg-type]
-    devices = SimpleNamespace(ptu=None, camera=Camera(), base=base)
+    devices = SimpleNamespace(ptu=None, camera=Camera(), base=base, sim=SimpleNamespace(body=base))
     cfg = load_config(None, [f"planning.look_around_deg={offsets}"])
     c = Cycle(cfg, clock, devices, ctl, None, [], None, lambda kind, *a: None)  # type: ignore[arg-type]
 
@@ -130,23 +132,25 @@ def look_round(mode: str, offsets: str, stop_after: float | None = None) -> tupl
             await asyncio.sleep(0)
         return task.result()
 
-    return asyncio.run(run()), base, ctl
+    return asyncio.run(run()), base, ctl, c
 
 
 def test_in_explore_a_camera_with_no_head_looks_round_by_turning_the_base() -> None:
-    look, base, ctl = look_round("explore", "[0, 50, -50]")
+    look, base, ctl, c = look_round("explore", "[0, 50, -50]")
     headings = [math.degrees(v.pose.heading - 0.3) for v in look.views]
     assert len(headings) == 3 and abs(headings[0]) < 1e-9
     assert abs(headings[1] - 50) < 4 and abs(headings[2] + 50) < 4, headings  # each frame from where it was taken
     assert ctl.state.mode == "explore" and ctl.state.move is None
+    # ... and the true pose of each frame, for the acceptance's count of the floor seen
+    assert [t[2] if t else None for t in c._view_truths] == [v.pose.heading for v in look.views]
     # not in auto (the way to a goal), nor without the setting: one frame where it stands
     for mode, offsets in (("auto", "[0, 50, -50]"), ("explore", "[]")):
-        look, base, _ = look_round(mode, offsets)
+        look, base, _, _ = look_round(mode, offsets)
         assert len(look.views) == 1 and base.turned == 0.0
 
 
 def test_a_stop_during_a_look_round_ends_its_turns_and_stays_a_stop() -> None:
-    look, base, ctl = look_round("explore", "[0, 90, -90]", stop_after=1.0)
+    look, base, ctl, _ = look_round("explore", "[0, 90, -90]", stop_after=1.0)
     assert len(look.views) == 1  # the frame before the turn; no frames of a turn cut short
     assert ctl.state.mode == "idle" and ctl.state.move is None
     assert base.turned < math.radians(60)  # the turn the stop cut short, no more
