@@ -12,9 +12,6 @@ camera:
   # 1.3 m ahead, need that): the optical axis is 58 deg below the horizon.
   mount: {x: 0.0, y: 0.0, z: 1.09, tilt0_deg: -58}
 mapping: {methods: [focus]}
-# The camera sees a 48 deg wedge of floor 0.26-1.3 m ahead (0.7 m^2): in explore each LOOK turns
-# the base to three headings, 146 deg of floor round where it stands.
-planning: {look_around_deg: [0, 50, -50]}
 zenoh: {listen: ["tcp/127.0.0.1:7447"]}
 sim:
   world: config/worlds/corridor.yaml

@@ -219,11 +219,9 @@ class FloorCoverage:
         obstacles: F64,
         near: float,
         ends: tuple[F64, F64] | None = None,
-        scan: bool | None = None,
     ) -> int:
         """`add_view` for each frame of a LOOK; the cells any of them saw from within `near` [m]
-        count one more try (`tried`). Returns how many cells were new. `scan`: the frames are a
-        pan-tilt scan (default: more than one frame), not one frame or a look round by the base.
+        count one more try (`tried`). Returns how many cells were new.
 
         `ends` = (origin (2,), ends (A, 2)) [m]: where the LOOK's floor evidence ended on each
         bearing from `origin` (`MapUpdate.floor_ends`, from the PTU axis); no floor beyond is
@@ -233,8 +231,7 @@ class FloorCoverage:
         corner: 716 of 1674 cells counted seen lay behind the plain walls)."""
         if not views:
             return 0
-        scan = len(views) > 1 if scan is None else scan
-        return self._look(views, obstacles, near, None if ends is None else _end_limit(*ends, self.params), scan)
+        return self._look(views, obstacles, near, None if ends is None else _end_limit(*ends, self.params))
 
     def tried(self, pts: F64) -> NDArray[np.intp]:
         """How many LOOKs saw the cell of each point (N, 2) from near and no further on that ray
@@ -252,7 +249,7 @@ class FloorCoverage:
     def add_view(self, pose: CameraPose, intrinsics: Intrinsics, obstacles: F64) -> int:
         """Mark the floor this frame sees (hidden behind `obstacles` and the walls); returns how
         many cells were new."""
-        return self._look([(pose, intrinsics)], obstacles, -1.0, None, False)
+        return self._look([(pose, intrinsics)], obstacles, -1.0, None)
 
     def _look(
         self,
@@ -260,7 +257,6 @@ class FloorCoverage:
         obstacles: F64,
         near: float,
         limit: Callable[[F64], NDArray[np.bool_]] | None,
-        scan: bool,
     ) -> int:
         """`add_look`. The frames of a scan stand within the arm's reach of one another, so the
         cells they may see, the LOOK's floor-end bound and the walls are found once for all of
@@ -301,10 +297,10 @@ class FloorCoverage:
         # Boticelli explore: the corridor's frontier, seen from the room, was given up after three
         # LOOKs 1-2 m short of the doorway, and the robot declared the office explored at 0.71).
         tried = [self._beyond_unseen(cam, rr[i], cc[i]) for cam, i in looked]
-        if not scan:  # one frame, or a look round: only the floor past a cell in its own frame
-            tried = [t[self._beyond_in_view(t, v, cam)] for t, v, (cam, _) in zip(tried, views, looked, strict=True)]
         if tried:
             cells = np.unique(np.concatenate(tried))
+            if len(views) == 1:
+                cells = cells[self._beyond_in_view(cells, views[0], cams[0])]
             flat = self.tries.reshape(-1)
             flat[cells] = np.minimum(flat[cells].astype(int) + 1, 255)
         return new
@@ -317,9 +313,8 @@ class FloorCoverage:
     def _beyond_in_view(
         self, cells: NDArray[np.intp], view: tuple[CameraPose, Intrinsics], cam: F64
     ) -> NDArray[np.bool_]:
-        """Which cells (flat indices) a frame saw have the floor just past them in its image and
-        range (one frame, or each frame of a look round): only there can a view that went no
-        further be a try. Where the
+        """Which cells (flat indices) of a one-frame LOOK have the floor just past them in the
+        frame's image and range: only there can a view that went no further be a try. Where the
         image ends the view stops for the camera's sake (the focus camera's floor ends 1.3 m
         ahead: every LOOK tried the frontier it faced, and a focus robot gave the office up as
         explored at 0.57).

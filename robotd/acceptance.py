@@ -240,7 +240,7 @@ async def run_explore(world: str, method: str, seed: int, *, budget_cycles: int,
         step = max(1, len(rec.look.views) // 15)
         truths = rec.view_truths if len(rec.view_truths) == len(rec.look.views) else [rec.truth] * len(rec.look.views)
         for v, tp in zip(rec.look.views[::step], truths[::step], strict=True):
-            x, y, h = tp if tp is not None else rec.truth  # where the frame was taken (a look round turns)
+            x, y, h = tp if tp is not None else rec.truth  # where the frame was taken (not after the drive)
             cam = camera_pose(x, y, h, v.mount, v.pan, v.tilt)
             seen[...] |= visible_free(w, cam, v.intrinsics, res, origin, reach.shape, max_range=5.0)
         if stop_at is not None and np.count_nonzero(seen & reach) / n_reach >= stop_at:

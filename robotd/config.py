@@ -206,15 +206,10 @@ class PlanningConfig:
     # explore only within this polygon [[x, y], ...] of the odometry frame (the start pose is the
     # origin, x ahead); empty = anywhere. Where the walls do not close the place off (an open door).
     explore_region: tuple[tuple[float, float], ...] = ()
-    # a camera with no pan-tilt head: in explore, a LOOK turns the base in place to these headings
-    # [deg] from where it stands, a frame at each (e.g. [0, 50, -50]); empty = one frame
-    look_around_deg: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         _finite(self)
         _positive("step", self.step)
-        if not all(math.isfinite(a) and -180.0 <= a <= 180.0 for a in self.look_around_deg):
-            raise ValueError("look_around_deg: headings must be within -180..180 deg")
         _positive("goal_tolerance", self.goal_tolerance)
         if self.explore_region and len(self.explore_region) < 3:
             raise ValueError("explore_region: needs at least 3 points (or none)")

@@ -111,7 +111,7 @@ class CycleRecord:
     plan: Plan | None
     truth: tuple[float, float, float] | None  # true robot pose after the cycle (simulation only)
     timings: dict[str, float] = field(default_factory=dict)
-    # the true robot pose at each view's frame (simulation only; a look round turns between them)
+    # the true robot pose at each view's frame (simulation only; `truth` is after the DRIVE)
     view_truths: tuple[tuple[float, float, float] | None, ...] = ()
 
 
@@ -180,7 +180,7 @@ class Cycle:
 
     # --- LOOK -----------------------------------------------------------------------------------
     def head_requests(self) -> list[HeadPose]:
-        if getattr(self.devices, "ptu", None) is None:  # (no devices at all: an offline cycle)
+        if self.devices.ptu is None:
             return []
         reqs: list[HeadPose] = []
         for m in self.methods:
@@ -213,10 +213,7 @@ class Cycle:
         try:
             async with asyncio.timeout(LOOK_TIMEOUT * max(1.0, 1.0 / self.clock.scale)):
                 if not reqs:
-                    for heading in self._look_around(pose):
-                        if heading is not None and not await self._turn_to(heading):
-                            break  # out of explore meanwhile (a stop, a pause): no more turns
-                        views.append(self._view(await self.capture(), *self._head_angles()))
+                    views.append(self._view(await self.capture(), *self._head_angles()))
                 else:
                     for hp in reqs:
                         # stamp the frame with where the head is (the unit's step rounds the request:
@@ -230,33 +227,6 @@ class Cycle:
             if pending is not None:  # never THINK (or LOOK again) while a method is still integrating
                 await asyncio.wait([pending])
         return Look(views=tuple(views), pose=pose)
-
-    def _look_around(self, pose: Pose2D) -> list[float | None]:
-        """Headings [rad, odometry] of a LOOK's frames for a camera with no head: where the robot
-        stands (None: no turn), or in explore the `planning.look_around_deg` turns from there
-        (a focus camera sees a 48 deg wedge 0.26-1.3 m ahead, 0.7 m^2 of floor a frame)."""
-        offsets = self.cfg.planning.look_around_deg
-        if not offsets or self.route is not None or self.control.state.mode != "explore":
-            return [None]
-        return [None if a == 0.0 else pose.heading + math.radians(a) for a in offsets]
-
-    async def _turn_to(self, heading: float) -> bool:
-        """Turn in place through the control loop (its veto holds; a turn it cannot finish goes
-        stale); False, and no turn, once the robot is no longer exploring."""
-        ctl = self.control
-        if ctl.state.mode != "explore" or ctl.state.paused:
-            return False
-        here = self.odom_pose()
-        turn = abs(math.remainder(heading - here.heading, math.tau))
-        move = Move(here.x, here.y, heading, deadline=self.clock.now() + turn / 0.5 + self.cfg.control.plan_timeout,
-                    max_v=0.0)  # fmt: skip
-        ctl.set_move(move)
-        while ctl.state.move is move and not ctl.state.paused:  # (a paused move never goes stale)
-            await self.clock.sleep(0.05)
-        if ctl.state.move is move:
-            ctl.set_move(None)
-        await self.clock.sleep(0.3)  # let the base settle before the frame
-        return ctl.state.mode == "explore" and not ctl.state.paused
 
     def _prepare(self, methods: list[PreparingMethod], goal: bool, look: Look) -> None:
         """Worker thread, during a LOOK: the methods integrate the views so far (THINK redoes what
@@ -291,8 +261,7 @@ class Cycle:
         updates: dict[str, MapUpdate] = {}
         for m in self.methods:
             t0 = time.perf_counter()
-            # a head's scan is for the methods that asked for it; a look round is for all
-            views = look.views if m.look_request() or not self.head_requests() else look.views[:1]
+            views = look.views if m.look_request() else look.views[:1]
             updates[m.name] = m.think(Look(views=views, pose=look.pose))
             timings[f"think_{m.name}"] = time.perf_counter() - t0
         self._accumulate(updates)
@@ -431,8 +400,7 @@ class Cycle:
         for e in ends:
             self.coverage.add_ends(ptu, e, self.cfg.robot.radius)
         bound = (ptu, np.vstack(ends)) if ends else None
-        scan = bool(self.head_requests())  # a head's scan, or one frame or a look round by the base
-        self._new_cells = self.coverage.add_look(frames, obstacles, FRONTIER_NEAR, bound, scan=scan)
+        self._new_cells = self.coverage.add_look(frames, obstacles, FRONTIER_NEAR, bound)
         pts = self.coverage.frontier(obstacles, self.cfg.robot.radius)
         self.frontier = pts[self.coverage.tried(pts) < FRONTIER_GIVE_UP]
         self.frontier_views, self.frontier_headings = self.frontier, np.full(len(self.frontier), np.nan)
